@@ -5,7 +5,7 @@ then measures each in a fresh subprocess: the median and p95 milliseconds of ``M
 (cold: every window elsewhere on the map) and along a track (each window 10 m from the previous one, as a flying
 vehicle's), the crop-cache hit time, and the peak resident memory (``VmHWM``) of that subprocess.
 
-The COGs are what ``navsvc map build`` writes: JPEG (YCbCr, quality 90), 256 px blocks, ``average`` overviews,
+The COGs are what ``navsvc map build`` writes: JPEG (YCbCr, quality 90), 128 px blocks, ``average`` overviews,
 UTM zone 32N, 0.5 m/px (so a 20000^2 map covers 10 km). GDAL's block cache is bounded with ``GDAL_CACHEMAX`` (32 MB
 unless set) in the measuring subprocess, as a deployment should: GDAL's default is 5 % of RAM.
 """

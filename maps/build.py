@@ -43,9 +43,13 @@ TILE_EXTS = (".jpg", ".jpeg", ".png", ".webp", ".tif")
 MAX_SIDE_PX = 200_000
 
 
-def write_cog(vrt_xml: str, out: PathLike, *, compress: str = "JPEG", quality: int = 90, blocksize: int = 256,
+def write_cog(vrt_xml: str, out: PathLike, *, compress: str = "JPEG", quality: int = 90, blocksize: int = 128,
               overview_resampling: str = "average") -> Path:
-    """Write the raster described by ``vrt_xml`` as a tiled COG with overviews at ``out``."""
+    """Write the raster described by ``vrt_xml`` as a tiled COG with overviews at ``out``.
+
+    128 px blocks (GDAL's COG default is 512): a crop reads a few hundred pixels square at its level, and smaller
+    blocks decode less outside it — on ``python -m maps.bench`` cold crops took 7.9 ms with 256 px blocks and
+    5.9 ms with 128 px blocks (same pixels, machine busy with one training core)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     opts = {"COMPRESS": compress.upper(), "BLOCKSIZE": int(blocksize), "OVERVIEWS": "AUTO",

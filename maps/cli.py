@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
     b.add_argument("--res-m", type=float, help="UL14 output resolution, m/px (default: the finest crop's)")
     b.add_argument("--compress", default="JPEG", help="COG compression (JPEG, DEFLATE, LZW, WEBP, NONE)")
     b.add_argument("--quality", type=int, default=90, help="JPEG/WEBP quality (default 90)")
-    b.add_argument("--blocksize", type=int, default=256, help="tile size in pixels (default 256)")
+    b.add_argument("--blocksize", type=int, default=128, help="tile size in pixels (default 128)")
     b.set_defaults(func=_build)
 
     o = msub.add_parser("overviews", help="add overviews to a map (internal for GeoTIFF, else .ovr)")

@@ -15,7 +15,7 @@ How a crop is read (no GDAL warper, no whole-mosaic read):
    it, so the final bilinear step resamples by a factor between 1/sqrt(2) and sqrt(2) (little aliasing or blur). Overviews are read through their own dataset
    handles (exact geotransform per level), opened once and kept.
 3. One rasterio windowed read of the bounding box (RGB + GDAL's mask band) at that level.
-4. :func:`maps.resample.warp_affine` (bilinear or nearest, numpy) resamples it onto the window grid.
+4. :func:`maps.resample.warp_affine` (bilinear or nearest, OpenCV) resamples it onto the window grid.
 
 Edge policy: a window partly off the mosaic (or over no-data) is returned filled with zeros plus a validity mask
 and ``valid_fraction``; a window with no valid pixel at all raises :class:`WindowOutsideMapError`.
@@ -42,13 +42,13 @@ import numpy as np
 import rasterio
 from affine import Affine
 from pyproj import Transformer
-from rasterio.enums import Resampling
+from rasterio.enums import MaskFlags, Resampling
 from rasterio.errors import RasterioError
 from rasterio.windows import Window as RioWindow
 
 from .errors import MapOpenError, MapReadError, WindowError, WindowOutsideMapError
 from .georef import WGS84, GeoTransform, LocalFrame, window_affine
-from .resample import KERNELS, pack, warp_affine
+from .resample import KERNELS, warp_affine
 from .source import PathLike, describe_inputs, mosaic_vrt_xml, open_checked, rgb_indexes
 from .window import Window
 
@@ -111,6 +111,8 @@ class Mosaic:
         self._cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray, GeoTransform]] = OrderedDict()
         self.cache_size = int(cache_size)
         self._bands = rgb_indexes(self._ds)
+        self._all_valid = (self._ds.nodata is None and all(
+            flags == [MaskFlags.all_valid] for flags in self._ds.mask_flag_enums))
         self._levels = [_Level(1.0, None, self._ds)] + [
             _Level(self._ds.width / math.ceil(self._ds.width / f), self._overview_opener(i))
             for i, f in enumerate(self._ds.overviews(1))]
@@ -294,21 +296,23 @@ class Mosaic:
                 shape = (h // k, w // k)
                 rs = Resampling.average if k > 1 else Resampling.nearest
                 rgb = src.read(self._bands, window=win, out_shape=(3, *shape), resampling=rs)
-                mask = src.dataset_mask(window=win, out_shape=shape, resampling=rs)
+                if self._all_valid:  # no mask band and no nodata: GDAL's mask would be all 255 anyway
+                    mask = np.full(shape, 255, np.uint8)
+                else:
+                    mask = src.dataset_mask(window=win, out_shape=shape, resampling=rs)
             except RasterioError as exc:
                 raise MapReadError(f"{self.label}: cannot read pixels: {exc}".splitlines()[0][:500]) from exc
         if k > 1:
             mask = np.where(mask == 255, np.uint8(255), np.uint8(0))
-        packed = pack(rgb, mask)
         to_arr = Affine.scale(1.0 / k) * Affine.translation(-c_lo, -r_lo) * lvl_from_full
         if len(blocks) == 1:
-            image, valid = warp_affine(packed, to_arr * blocks[0].to_src, n, n, kernel)
+            image, valid = warp_affine(rgb, mask, to_arr * blocks[0].to_src, n, n, kernel)
         else:
             image = np.zeros((n, n, 3), np.uint8)
             valid = np.zeros((n, n), bool)
             for b in blocks:
                 sub = to_arr * b.to_src * Affine.translation(b.c0, b.r0)
-                img_b, val_b = warp_affine(packed, sub, b.r1 - b.r0, b.c1 - b.c0, kernel)
+                img_b, val_b = warp_affine(rgb, mask, sub, b.r1 - b.r0, b.c1 - b.c0, kernel)
                 image[b.r0:b.r1, b.c0:b.c1], valid[b.r0:b.r1, b.c0:b.c1] = img_b, val_b
         if not valid.any():
             raise WindowOutsideMapError(f"{where} has no valid map pixel")

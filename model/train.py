@@ -54,6 +54,8 @@ class TrainConfig:
     minutes: float | None = None  # stop (and schedule the cosine) by wall time instead of steps
     mild_fraction: float = 0.0  # curriculum: the first fraction of steps uses the "mild" profile
     profile: str = "hard"
+    val_profile: str | None = None  # shift profile of the held-out pairs (default: ``profile``)
+    init_weights: str | None = None  # start from these exported weights (fine-tuning) instead of the init
     seed: int = 0
     val_pairs: int = 64
     val_every: int = 200
@@ -117,10 +119,12 @@ class Trainer:
         if (cfg.uav_px, cfg.sat_px) != (96, 384):
             kwargs.update(uav_size=cfg.uav_px, sat_size=cfg.sat_px)
         self.model = create_model(cfg.arch, **kwargs).to(self.device)
+        if cfg.init_weights:
+            self._load_init(cfg.init_weights)
         self.val = None
         if cfg.val_map:
             vr = load_ground_raster(cfg.val_map, cfg.m_per_px)
-            vs = PairSampler([vr], profile=cfg.profile, **sizes)
+            vs = PairSampler([vr], profile=cfg.val_profile or cfg.profile, **sizes)
             vrng = np.random.default_rng(12345)
             self.val = [vs.sample(vrng) for _ in range(cfg.val_pairs)]
         backbone = list(self.model.backbone.parameters())
@@ -137,6 +141,16 @@ class Trainer:
         self.use_amp = self.device.type == "cuda"
         self.scaler = torch.amp.GradScaler("cuda") if self.use_amp else None
         self._stop = False
+
+    def _load_init(self, path: str) -> None:
+        from model.checkpoint import read_state_dict
+
+        sd = read_state_dict(path)
+        try:
+            self.model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in sd.items()})
+        except RuntimeError as exc:
+            raise ConfigError(f"init_weights {path} do not fit arch {self.cfg.arch!r}: {exc}") from None
+        log.info("initialised from %s (%d tensors)", path, len(sd))
 
     # -- schedule --------------------------------------------------------------------------------------------------
     def progress(self) -> float:

@@ -3,6 +3,11 @@
 Each profile is a frozen set of ranges; :func:`apply_shift` draws from them with the caller's ``numpy`` Generator,
 so a fixed seed gives the same image. Operations, in order: exposure / white balance / gamma / saturation, haze,
 blur, sensor noise, JPEG round trip. Images are RGB uint8.
+
+:func:`apply_domain` is the other kind of change: one colour mapping applied to *both* views of a pair (map and
+camera share a sensor, but not the training maps' one) — a channel permutation, grey, or a near-infrared false
+colour like the Seneca camera's (vegetation bright red). It teaches the network features that do not depend on
+which colour space the pair came in.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ class ShiftProfile:
     blur_sigma: tuple[float, float]
     noise_sigma: tuple[float, float]
     jpeg_quality: tuple[int, int]
+    domain_colour: float = 0.0  # probability that a pair is moved, both views alike, into another colour space
 
 
 PROFILES: dict[str, ShiftProfile] = {
@@ -41,7 +47,11 @@ PROFILES: dict[str, ShiftProfile] = {
                          (0.0, 3.0), (75, 95)),
     "hard": ShiftProfile(10.0, 0.10, 5.0, (0.6, 1.5), 0.15, (0.7, 1.4), (0.5, 1.5), 0.35, (0.0, 1.5),
                          (0.0, 8.0), (40, 90)),
+    "hard_domain": ShiftProfile(10.0, 0.10, 5.0, (0.6, 1.5), 0.15, (0.7, 1.4), (0.5, 1.5), 0.35, (0.0, 1.5),
+                                (0.0, 8.0), (40, 90), domain_colour=0.6),
 }
+
+DOMAINS = ("permute", "grey", "false_nir")
 
 
 def get_profile(name: str) -> ShiftProfile:
@@ -74,3 +84,38 @@ def apply_shift(image: np.ndarray, profile: ShiftProfile, rng: np.random.Generat
         if ok:
             out = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
     return out
+
+
+def pseudo_nir(image: np.ndarray) -> np.ndarray:
+    """A near-infrared-like band (float32 in [0, 1]) from RGB uint8: vegetation (green above red and blue) is
+    bright, as chlorophyll reflects NIR; bare soil, roads and roofs keep about their brightness."""
+    img = image.astype(np.float32) / 255.0
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    veg = np.clip((g - np.maximum(r, b)) * 4.0 + 0.15 * (g > r), 0.0, 1.0)
+    return np.clip(0.55 * (r + g + b) / 3.0 + veg * 0.75, 0.0, 1.0)
+
+
+def apply_domain(images: list[np.ndarray], kind: str, rng: np.random.Generator) -> list[np.ndarray]:
+    """The same colour-space change applied to every RGB uint8 image of ``images`` (the two views of a pair).
+    ``kind``: ``permute`` (a random non-identity channel order), ``grey`` (luminance in all three channels) or
+    ``false_nir`` (bands (NIR, R, G) as a colour-infrared camera records them)."""
+    if kind == "permute":
+        orders = [(0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)]
+        order = list(orders[int(rng.integers(len(orders)))])
+        return [np.ascontiguousarray(im[..., order]) for im in images]
+    if kind == "grey":
+        return [np.repeat(cv2.cvtColor(im, cv2.COLOR_RGB2GRAY)[..., None], 3, axis=2) for im in images]
+    if kind == "false_nir":
+        out = []
+        for im in images:
+            nir = (pseudo_nir(im) * 255.0 + 0.5).astype(np.uint8)
+            out.append(np.ascontiguousarray(np.stack([nir, im[..., 0], im[..., 1]], axis=2)))
+        return out
+    raise DataError(f"unknown colour domain {kind!r}; known: {', '.join(DOMAINS)}")
+
+
+def draw_domain(profile: ShiftProfile, rng: np.random.Generator) -> str | None:
+    """None (keep the maps' colours) or one of :data:`DOMAINS`, drawn with ``profile.domain_colour``."""
+    if profile.domain_colour <= 0 or rng.uniform() >= profile.domain_colour:
+        return None
+    return DOMAINS[int(rng.integers(len(DOMAINS)))]

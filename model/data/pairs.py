@@ -6,7 +6,8 @@ Geometry (raster index coordinates: the centre of pixel (r, c) is at (r, c); "co
   error and keystoned by a small tilt (a homography), then photometrically shifted (``augment``);
 - the satellite window has a side drawn in ``sat_side_m`` and its centre offset from the UAV position uniformly
   within +-``max_offset_frac`` of the side (the authors' crop rule); off-map and masked pixels are filled with the
-  map's mean colour.
+  map's mean colour;
+- with the profile's ``domain_colour`` probability both views are moved into one other colour space first.
 ``gt_rc`` is the UAV position in the window as (row, col) fractions of (H - 1, W - 1), the losses' convention.
 """
 
@@ -22,7 +23,7 @@ import torch
 
 from model.errors import DataError
 
-from .augment import ShiftProfile, apply_shift, get_profile
+from .augment import ShiftProfile, apply_domain, apply_shift, draw_domain, get_profile
 from .raster import GroundRaster
 
 
@@ -157,6 +158,9 @@ class PairSampler:
         step = side_px / self.sat_px  # base pixels per window pixel
         gt_idx = np.array([(uav_rc[0] - sat_c[0]) / step + (self.sat_px - 1) / 2.0,
                            (uav_rc[1] - sat_c[1]) / step + (self.sat_px - 1) / 2.0])
+        domain = draw_domain(p, rng)
+        if domain is not None:
+            uav, sat = apply_domain([uav, sat], domain, rng)
         uav = apply_shift(uav, p, rng)
         return Pair(uav=uav, sat=sat, gt_rc=gt_idx / (self.sat_px - 1), raster=r.name, sat_side_m=float(side_m),
                     footprint_m=float(foot_px * m), uav_rc=uav_rc, sat_center_rc=sat_c)
