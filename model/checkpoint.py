@@ -126,3 +126,44 @@ def authors_key(key: str) -> str | None:
         if key.startswith(src):
             return dst + key[len(src):]
     return key
+
+
+def load_network(path: str | os.PathLike[str], arch: str | None = None) -> tuple[nn.Module, dict]:
+    """Build the network stored in a weights file (float32, eval mode); returns it and the file's metadata.
+
+    The file is one written by :func:`model.train.export_weights` (``{"arch", "model_kwargs", "state_dict",
+    ...}``, fp16) or a training checkpoint (``{"model", "config", ...}``), read with ``torch.load(weights_only=True)``
+    (no pickled code runs). ``arch`` overrides the architecture recorded in the file. Raises
+    :class:`CheckpointError` for a missing, unreadable or unfitting file.
+    """
+    from model.errors import ModelError
+    from model.registry import create_model
+
+    p = os.fspath(path)
+    if not os.path.isfile(p):
+        raise CheckpointError(f"weights file not found: {p}")
+    try:
+        payload = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001  (pickle / zip errors of every kind)
+        raise CheckpointError(f"{p}: cannot read weights: {exc}") from exc
+    if not isinstance(payload, dict):
+        raise CheckpointError(f"{p}: not a weights file (a {type(payload).__name__})")
+    if "state_dict" in payload:  # export_weights payload
+        state, rec_arch, kwargs = payload["state_dict"], payload.get("arch"), payload.get("model_kwargs") or {}
+    elif "model" in payload and "config" in payload:  # training checkpoint (last.pt)
+        cfg = payload["config"]
+        state, rec_arch, kwargs = payload["model"], cfg.get("arch"), cfg.get("model_kwargs") or {}
+    else:
+        raise CheckpointError(f"{p}: not a weights file (keys {sorted(payload)[:6]})")
+    name = arch or rec_arch
+    if not name:
+        raise CheckpointError(f"{p}: the file records no architecture; pass arch=")
+    try:
+        net = create_model(name, **dict(kwargs))
+        net.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in state.items()})
+    except (ModelError, RuntimeError, TypeError) as exc:
+        raise CheckpointError(f"{p}: weights do not fit architecture {name!r}: {exc}") from exc
+    net.eval()
+    meta = {k: v for k, v in payload.items() if k not in ("state_dict", "model", "opt", "rng", "torch_rng")}
+    meta["arch"] = name
+    return net, meta

@@ -128,12 +128,38 @@ def table_main(argv: Sequence[str]) -> int:
     return 0
 
 
+def export_main(argv: Sequence[str]) -> int:
+    """``model export --format onnx|torchscript --out FILE [--weights W] [--arch A]``; returns the exit status."""
+    from pathlib import Path
+
+    from model.checkpoint import load_network
+    from model.export import FORMATS, export
+
+    default = Path(__file__).resolve().parent / "weights" / "osfpi.pt"
+    ap = argparse.ArgumentParser(prog="navsvc model export",
+                                 description="Export trained weights as TorchScript or ONNX (checked after writing).")
+    ap.add_argument("--format", required=True, choices=FORMATS)
+    ap.add_argument("--out", required=True, help="output file (.pt / .onnx)")
+    ap.add_argument("--weights", default=str(default), help="weights file (default: the shipped osfpi.pt)")
+    ap.add_argument("--arch", help="override the architecture recorded in the weights")
+    args = ap.parse_args(list(argv))
+    try:
+        net, meta = load_network(args.weights, args.arch)
+        path = export(net, args.format, args.out)
+    except ModelError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.format}: {path} ({meta['arch']}, inputs {net.uav_size}/{net.sat_size}, "
+          f"{path.stat().st_size / 2**20:.1f} MB; checked against PyTorch)")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m model.cli {info,table} ...``."""
+    """``python -m model.cli {info,table,export} ...``."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    commands = {"info": info_main, "table": table_main}
+    commands = {"info": info_main, "table": table_main, "export": export_main}
     if not argv or argv[0] not in commands:
-        print("usage: python -m model.cli {info,table} [options]", file=sys.stderr)
+        print("usage: python -m model.cli {info,table,export} [options]", file=sys.stderr)
         return 2
     return commands[argv[0]](argv[1:])
 
@@ -144,8 +170,8 @@ if __name__ == "__main__":
 
 def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
     """Add ``navsvc model {info,table} ...`` (the ``navsvc.commands`` entry point)."""
-    p = sub.add_parser("model", help="the model zoo: parameter and MAC counts (info, table)")
-    p.add_argument("action", choices=["info", "table"])
+    p = sub.add_parser("model", help="the model zoo: parameter and MAC counts (info, table), export")
+    p.add_argument("action", choices=["info", "table", "export"])
     p.add_argument("args", nargs=argparse.REMAINDER)
-    p.set_defaults(func=lambda a: {"info": info_main, "table": table_main}[a.action](a.args))
+    p.set_defaults(func=lambda a: {"info": info_main, "table": table_main, "export": export_main}[a.action](a.args))
     return (ModelError,)

@@ -27,6 +27,7 @@ import torch
 from model.data.pairs import PairSampler, pairs_to_tensors
 from model.data.raster import load_ground_raster
 from model.errors import ConfigError
+from model.fastpath import bf16_supported
 from model.losses import fpi_loss
 from model.metrics import ma_at_k, rds
 from model.postprocess import postprocess
@@ -74,22 +75,6 @@ class TrainConfig:
         if "maps" in data:
             data["maps"] = tuple(data["maps"])
         return cls(**data)
-
-
-def bf16_supported() -> bool:
-    """True on CPUs whose torch build reports fast bf16 matmul (AMX or AVX-512-bf16)."""
-    try:
-        cap = torch.backends.cpu.get_cpu_capability()
-    except AttributeError:
-        return False
-    return "AMX" in cap or "AVX512_BF16" in cap or cap in ("AVX512",) and _has_flag("avx512_bf16")
-
-
-def _has_flag(flag: str) -> bool:
-    try:
-        return flag in Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
 
 
 def _expand_maps(paths: tuple[str, ...]) -> list[Path]:

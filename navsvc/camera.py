@@ -32,6 +32,8 @@ from .telemetry import local_monotonic_us
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
+#: the smallest frame side (pixels) the pipeline accepts
+MIN_FRAME_PX = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,6 +42,27 @@ class Frame:
     t_capture_us: int
     clock: str = "local"
     name: str = ""
+
+
+def as_rgb8(image: object) -> np.ndarray:
+    """A frame's image as H x W x 3 uint8 RGB, or :class:`FrameError` saying what it is instead.
+
+    Grey frames (H x W or H x W x 1, a monochrome camera) are expanded to three channels. Anything else that is not
+    8-bit RGB of at least :data:`MIN_FRAME_PX` per side is refused: 16-bit and float frames (including NaN-filled
+    ones) have no agreed scaling to the map's 8-bit colours, and other channel counts are not a camera's.
+    """
+    if not isinstance(image, np.ndarray):
+        raise FrameError(f"frame image must be a numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise FrameError(f"frame image must be 8-bit (uint8), got {image.dtype} of shape {image.shape}")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if image.ndim == 2 and min(image.shape) >= MIN_FRAME_PX:
+        image = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_GRAY2RGB)
+    if image.ndim != 3 or image.shape[2] != 3 or min(image.shape[:2]) < MIN_FRAME_PX:
+        raise FrameError(f"frame image must be H x W x 3 (or grey H x W) with sides >= {MIN_FRAME_PX} px, got "
+                         f"shape {image.shape}")
+    return image
 
 
 def read_image(path: str | Path) -> np.ndarray:

@@ -9,6 +9,13 @@ against this computer's clock; autopilot clock: against the newest telemetry) is
 frames are never queued (sources hand over their newest frame, see :class:`navsvc.camera.LatestFrameReader`).
 Between image fixes a propagation thread sends filter predictions at ``[outputs] propagate_hz`` for the
 local-position outputs (ODOMETRY / VISION_POSITION_ESTIMATE), with the covariance growing over time.
+
+Hostile or broken input is dropped and counted, never trusted: a frame that is not an 8-bit image
+(``bad_frames``; grey frames are expanded to RGB), telemetry with a non-finite attitude or a height above ground
+that is not positive (``bad_telemetry``), and, once the autopilot's HEARTBEAT has been heard, telemetry from any
+other system id (``foreign_telemetry``). When the autopilot's clock starts again (a reboot,
+:class:`~navsvc.telemetry.TelemetryBuffer`) the estimator's time is moved onto the new clock
+(``clock_resets``), so the track and the output time stamps carry on.
 """
 
 from __future__ import annotations
@@ -20,31 +27,35 @@ import threading
 import time
 from dataclasses import dataclass
 
-import cv2
-
 from maps import MapError, Mosaic
 
-from .camera import CameraModel, Frame, FrameSource
+from .camera import CameraModel, Frame, FrameSource, as_rgb8
 from .config import NavConfig
-from .errors import NavsvcError
+from .errors import FrameError, NavsvcError
 from .estimator import Estimate, Estimator
 from .link import MavlinkConnection, wait_for
 from .localizers import Localizer
 from .publish import OutputContext, Publisher
-from .telemetry import GnssFix, TelemetryBuffer, local_monotonic_us
+from .telemetry import GnssFix, Telemetry, TelemetryBuffer, local_monotonic_us
 from .tracking import TrackState
 from .tracklog import TrackLog
 
 log = logging.getLogger(__name__)
 
 _DOWNWARD = 25  # MAV_SENSOR_ROTATION_PITCH_270: a rangefinder looking down
+#: messages whose content the daemon uses: only taken from the autopilot's system once it has been heard
+_TELEMETRY = frozenset({"ATTITUDE", "GLOBAL_POSITION_INT", "DISTANCE_SENSOR", "GPS_RAW_INT", "SYSTEM_TIME",
+                        "GPS_GLOBAL_ORIGIN"})
 
 
 @dataclass
 class DaemonStats:
     """Counters since start. ``fixes_sent``: image-fix estimates published; ``stale``: frames dropped as too old;
     ``tilted``: frames skipped for roll/pitch beyond the limit; ``gated``: fixes rejected by the gate;
-    ``jumps``: re-acquisitions; ``propagated``: filter predictions published between fixes."""
+    ``jumps``: re-acquisitions; ``propagated``: filter predictions published between fixes; ``bad_frames``: frames
+    refused as unusable images (also counted in ``errors``); ``bad_telemetry``: frames skipped because the attitude
+    was not finite or the height above ground not positive; ``foreign_telemetry``: telemetry messages ignored
+    because another system than the autopilot sent them; ``clock_resets``: autopilot clock restarts followed."""
 
     frames: int = 0
     fixes_sent: int = 0
@@ -57,6 +68,10 @@ class DaemonStats:
     gated: int = 0
     jumps: int = 0
     propagated: int = 0
+    bad_frames: int = 0
+    bad_telemetry: int = 0
+    foreign_telemetry: int = 0
+    clock_resets: int = 0
 
 
 class NavDaemon:
@@ -79,6 +94,7 @@ class NavDaemon:
         self._unix_offset_us: int | None = None  # SYSTEM_TIME unix time - local monotonic
         self._stop = threading.Event()
         self._last_state = self.estimator.state
+        self._clock_shift_us = 0  # the telemetry's clock_shift_us the estimator has followed
         e = config.estimator
         self._init_latlon: tuple[float, float] | None = \
             (float(e.init_lat_deg), float(e.init_lon_deg)) if e.init_lat_deg is not None else None
@@ -87,6 +103,11 @@ class NavDaemon:
     # -- telemetry in ----------------------------------------------------------------------------------------------
     def on_message(self, msg) -> None:
         kind = msg.get_type()
+        autopilot = self.connection.autopilot_sysid
+        if kind in _TELEMETRY and autopilot is not None and msg.get_srcSystem() != autopilot:
+            self.stats.foreign_telemetry += 1
+            log.debug("%s from system %d ignored (the autopilot is system %d)", kind, msg.get_srcSystem(), autopilot)
+            return
         if kind == "ATTITUDE":
             self.telemetry.update_attitude(msg.time_boot_ms * 1000, math.degrees(msg.yaw), math.degrees(msg.roll),
                                            math.degrees(msg.pitch))
@@ -151,10 +172,31 @@ class NavDaemon:
         log.info("frame %s: %.2f s old, dropped (latest-frame policy)", frame.name, age_s)
         return None
 
+    def _follow_clock_reset(self) -> None:
+        """Move the estimator onto the autopilot's new clock after a reboot (frame thread only)."""
+        shift = self.telemetry.clock_shift_us
+        if shift == self._clock_shift_us:
+            return
+        delta, self._clock_shift_us = shift - self._clock_shift_us, shift
+        self.stats.clock_resets += 1
+        if self.estimator.initialised:
+            self.estimator.shift_clock(delta)
+        if self.last_estimate is not None:
+            self.last_estimate = dataclasses.replace(self.last_estimate, t_us=self.last_estimate.t_us + delta)
+        log.warning("autopilot clock restarted: estimator time moved by %.3f s onto the new clock", delta / 1e6)
+
     def process_frame(self, frame: Frame) -> Estimate | None:
         """Localize one frame and publish the estimate; returns the estimate published, if any."""
         self.stats.frames += 1
         cfg = self.config.estimator
+        try:
+            image = as_rgb8(frame.image)
+        except FrameError as exc:
+            self.stats.bad_frames += 1
+            self.stats.errors += 1
+            log.error("frame %s: %s", frame.name, exc)
+            return None
+        self._follow_clock_reset()
         t_us = self._frame_time_us(frame)
         if t_us is None:
             return None
@@ -162,6 +204,12 @@ class NavDaemon:
         if tel is None:
             self.stats.no_telemetry += 1
             log.warning("frame %s: no telemetry near t=%d us", frame.name, t_us)
+            return None
+        if not _usable(tel):
+            self.stats.bad_telemetry += 1
+            log.warning("frame %s: unusable telemetry at t=%d us (yaw %r, roll %r, pitch %r deg, height above "
+                        "ground %r m), skipped", frame.name, t_us, tel.yaw_deg, tel.roll_deg, tel.pitch_deg,
+                        tel.alt_agl_m)
             return None
         if not self.estimator.initialised and self._init_latlon is not None:
             self.estimator.reset(self._init_latlon[0], self._init_latlon[1], t_us)
@@ -173,7 +221,7 @@ class NavDaemon:
                 return None
             self.estimator.reset(gnss.lat_deg, gnss.lon_deg, t_us)
         try:
-            estimate = self.estimator.process(frame.image, t_us, tel)
+            estimate = self.estimator.process(image, t_us, tel)
         finally:
             self._note_state()
         outcome = self.estimator.last_outcome
@@ -209,15 +257,17 @@ class NavDaemon:
         period = 1.0 / self.config.outputs.propagate_hz
         while not self._stop.wait(period):
             t_us = self.telemetry.local_to_autopilot_us(local_monotonic_us())
-            if t_us is None:
-                continue
+            if t_us is None or self.telemetry.clock_shift_us != self._clock_shift_us:
+                continue  # no clock yet, or the autopilot rebooted and the frame loop has not followed yet
             try:
                 est = self.estimator.predict_estimate(t_us, self.telemetry.latest())
                 if est is not None and (self.last_estimate is None or est.t_us > self.last_estimate.t_us):
                     self.publisher.publish(est)
                     self.stats.propagated += 1
-            except (NavsvcError, MapError, ValueError) as exc:
+            except (NavsvcError, MapError) as exc:
                 log.error("propagation at t=%d us: %s", t_us, exc)
+            except Exception as exc:  # noqa: BLE001 - the propagation thread must outlive any one failure
+                log.exception("propagation at t=%d us: unexpected failure: %s", t_us, exc)
 
     def run(self) -> DaemonStats:
         """Process frames until the source ends or :meth:`stop` is called."""
@@ -233,8 +283,9 @@ class NavDaemon:
                     self.process_frame(frame)
                 except (NavsvcError, MapError) as exc:
                     self.stats.errors += 1
+                    self.stats.bad_frames += isinstance(exc, FrameError)
                     log.error("frame %s: %s", frame.name, exc)
-                except (cv2.error, ValueError, RuntimeError, IndexError) as exc:
+                except Exception as exc:  # noqa: BLE001 - one bad frame never stops the daemon
                     self.stats.errors += 1
                     log.exception("frame %s: unexpected failure: %s", frame.name, exc)
         finally:
@@ -246,3 +297,9 @@ class NavDaemon:
     def stop(self) -> None:
         self._stop.set()
         self.source.close()
+
+
+def _usable(tel: Telemetry) -> bool:
+    """Telemetry a frame can be placed with: a finite attitude and a positive, finite height above ground."""
+    angles = (tel.yaw_deg, tel.roll_deg, tel.pitch_deg)
+    return all(math.isfinite(a) for a in angles) and math.isfinite(tel.alt_agl_m) and tel.alt_agl_m > 0

@@ -134,6 +134,13 @@ class Estimator:
         self.track.restart()
         log.info("estimator initialised at lat=%.7f lon=%.7f (1-sigma %.0f m)", lat_deg, lon_deg, s)
 
+    def shift_clock(self, delta_us: int) -> None:
+        """Move every held time onto an autopilot clock ``delta_us`` ahead (after an autopilot reboot)."""
+        self.filter.shift_clock(delta_us)
+        if self._candidate is not None:
+            t, e, n, s = self._candidate
+            self._candidate = (t + int(delta_us), e, n, s)
+
     def prior_enu(self, t_us: int) -> tuple[float, float]:
         """Predicted local (east_m, north_m) at autopilot time ``t_us``."""
         p = self.filter.predict(t_us)
@@ -294,7 +301,11 @@ class Estimator:
 
     def predict_estimate(self, t_us: int, telemetry: Telemetry | None = None) -> Estimate | None:
         """The filter's prediction at ``t_us`` (growing covariance) for outputs sent between image fixes;
-        ``None`` before the first accepted fix or while the track is LOST."""
+        ``None`` before the first accepted fix, while the track is LOST, or once the prediction is as uncertain as
+        a lost track's (1-sigma beyond ``lost_sigma_m``: no frame has come to say so, e.g. a stalled camera)."""
         if not self.filter.initialised or self.track.fixes_since_reset < 1 or self.track.state is TrackState.LOST:
             return None
-        return self._estimate(self.filter.predict(t_us), self.last_confidence, telemetry, propagated=True)
+        prior = self.filter.predict(t_us)
+        if prior.sigma_max_m > self.config.lost_sigma_m:
+            return None
+        return self._estimate(prior, self.last_confidence, telemetry, propagated=True)

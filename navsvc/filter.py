@@ -123,6 +123,12 @@ class ConstantVelocityFilter:
         x = np.array([east_m, north_m, vel_east_mps, vel_north_mps], dtype=np.float64)
         self._state = FilterState(int(t_us), x, P)
 
+    def shift_clock(self, delta_us: int) -> None:
+        """Re-express the state's time on a clock ``delta_us`` ahead of the old one (the autopilot's boot clock
+        started again); position, velocity and covariance are unchanged."""
+        s = self.state
+        self._state = FilterState(s.t_us + int(delta_us), s.x, s.P)
+
     def predict(self, t_us: int) -> FilterState:
         """The state propagated to ``t_us`` (the filter itself is unchanged; a time before it is not propagated)."""
         s = self.state

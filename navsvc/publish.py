@@ -9,6 +9,10 @@ the first estimate, which is then sent once as SET_GPS_GLOBAL_ORIGIN. Position c
 degree over a mosaic, so the covariance is not rotated further). Time: GPS_INPUT/ODOMETRY/VISION take
 ``time_usec`` on the clock the autopilot expects (``local_time_us(t_ap_us)``: our monotonic clock, which PX4
 converts through TIMESYNC); HIL_GPS takes UTC.
+
+Integrity: one rule (:func:`trustworthy`) decides whether an output may claim a good fix: GPS_INPUT and HIL_GPS
+``fix_type`` 3 and ODOMETRY ``quality`` > 0 only for a TRACKING estimate whose confidence reaches ``[gps_input]
+min_confidence_3d``; otherwise GPS_INPUT/HIL_GPS say "no fix" (1) and ODOMETRY says "failed" (-1).
 """
 
 from __future__ import annotations
@@ -47,6 +51,13 @@ class OutputContext:
     unix_time_us: Callable[[], int]
     local_time_us: Callable[[int], int]
     telemetry: Callable[[], Telemetry | None]
+
+
+def trustworthy(estimate: Estimate, min_confidence: float) -> bool:
+    """Whether an estimate may be sent as a good fix: the track is TRACKING and the confidence (finite) is at least
+    ``min_confidence``."""
+    c = float(estimate.confidence)
+    return estimate.state == "TRACKING" and math.isfinite(c) and c >= min_confidence
 
 
 class Publisher:
@@ -100,7 +111,7 @@ class Publisher:
             self._send(name, out.gps_input_fields(e, self.config.gps_input, ctx.unix_time_us()))
         elif name == "hil_gps":
             g = self.config.gps_input
-            good = e.state == "TRACKING" and e.confidence >= g.min_confidence_3d
+            good = trustworthy(e, g.min_confidence_3d)
             self._send(name, out.hil_gps_fields(
                 ctx.unix_time_us(), e.lat_deg, e.lon_deg, e.alt_msl_m if e.alt_msl_m is not None else 0.0,
                 e.sigma_m, e.vel_north_mps, e.vel_east_mps, fix_type=3 if good else 1,
@@ -143,7 +154,7 @@ class Publisher:
             vel_n, vel_e = e.vel_north_mps, e.vel_east_mps
         else:
             vcov_ne, vel_n, vel_e = np.eye(2) * UNKNOWN_VEL_VAR, 0.0, 0.0
-        healthy = e.state == "TRACKING"
+        healthy = trustworthy(e, self.config.gps_input.min_confidence_3d)
         self._send(name, out.odometry_fields(t_local, n, ea, d, vel_n, vel_e, 0.0, yaw, cov_ne, vcov_ne,
                                              roll_rad=roll, pitch_rad=pitch, reset_counter=e.reset_counter % 256,
                                              quality=out.quality_from_confidence(e.confidence, healthy)))

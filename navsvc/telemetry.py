@@ -7,9 +7,16 @@ true north in [0, 360). Heights in metres.
 from __future__ import annotations
 
 import bisect
+import logging
 import threading
 import time
 from dataclasses import dataclass
+
+log = logging.getLogger(__name__)
+
+#: a stamp this far behind the newest one of its stream means the autopilot's boot clock started again (a reboot);
+#: a smaller step back is a packet that arrived out of order, and is ignored
+CLOCK_RESET_BACKSTEP_US = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -45,6 +52,12 @@ class TelemetryBuffer:
     The link's receive thread merges ATTITUDE and GLOBAL_POSITION_INT into samples with :meth:`update_attitude` and
     :meth:`update_height`. It also learns the offset between the autopilot clock and this computer's monotonic clock
     (smallest observed ``local receipt - autopilot time``), so frames stamped with the local clock can be matched.
+
+    Clock faults: a stamp older than the newest of its own stream by less than :data:`CLOCK_RESET_BACKSTEP_US` is
+    out of order and ignored (``out_of_order``); a larger step back is an autopilot reboot: the history, the
+    half-samples and the clock offset are forgotten and learned again on the new clock (``clock_resets``), and
+    ``clock_shift_us`` adds up how far the autopilot clock moved (new minus old autopilot time at the same local
+    instant), so a consumer holding autopilot times can move them onto the new clock.
     """
 
     def __init__(self, capacity: int = 512):
@@ -57,22 +70,54 @@ class TelemetryBuffer:
         self._range: tuple[int, float] | None = None  # downward rangefinder (t_us, distance_m)
         self.rangefinder_max_age_us = 1_000_000
         self._offset_us: int | None = None
+        self._newest_us: dict[str, int] = {}  # per stream (attitude / height / range): the newest stamp
         self.gnss: GnssFix | None = None
+        self.out_of_order = 0
+        self.clock_resets = 0
+        self.clock_shift_us = 0
 
     def _note_clock(self, t_us: int) -> None:
         offset = local_monotonic_us() - t_us
         if self._offset_us is None or offset < self._offset_us:
             self._offset_us = offset
 
+    def _in_order(self, stream: str, t_us: int) -> bool:
+        """Check a stamp against its stream (caller holds the lock): False for an out-of-order one (ignore it);
+        on a reboot start the clock again. Then note the clock."""
+        newest = self._newest_us.get(stream)
+        if newest is not None and t_us < newest:
+            if newest - t_us < CLOCK_RESET_BACKSTEP_US:
+                self.out_of_order += 1
+                return False
+            self._restart_clock(stream, newest, t_us)
+        self._newest_us[stream] = t_us
+        self._note_clock(t_us)
+        return True
+
+    def _restart_clock(self, stream: str, newest_us: int, t_us: int) -> None:
+        old_offset = self._offset_us
+        self._offset_us = None
+        self._newest_us.clear()
+        self._times.clear()
+        self._samples.clear()
+        self._att = self._height = self._range = None
+        self.clock_resets += 1
+        if old_offset is not None:  # new autopilot time - old autopilot time, at the same local instant
+            self.clock_shift_us += old_offset - (local_monotonic_us() - t_us)
+        log.warning("autopilot clock went back from %.3f s to %.3f s (%s): reboot assumed, telemetry history and "
+                    "clock offset restarted", newest_us / 1e6, t_us / 1e6, stream)
+
     def update_attitude(self, t_us: int, yaw_deg: float, roll_deg: float, pitch_deg: float) -> None:
         with self._cond:
-            self._note_clock(t_us)
+            if not self._in_order("attitude", t_us):
+                return
             self._att = (t_us, yaw_deg % 360.0, roll_deg, pitch_deg)
             self._emit()
 
     def update_height(self, t_us: int, alt_agl_m: float, alt_msl_m: float | None) -> None:
         with self._cond:
-            self._note_clock(t_us)
+            if not self._in_order("height", t_us):
+                return
             self._height = (t_us, alt_agl_m, alt_msl_m)
             self._emit()
 
@@ -85,7 +130,8 @@ class TelemetryBuffer:
         """A downward rangefinder reading (DISTANCE_SENSOR, orientation PITCH_270): while fresh it replaces the
         home-relative altitude as height above ground (better over sloping ground)."""
         with self._cond:
-            self._range = (t_us, distance_m)
+            if self._in_order("range", t_us):
+                self._range = (t_us, distance_m)
 
     def _emit(self) -> None:
         if self._att is None or self._height is None:
@@ -97,9 +143,8 @@ class TelemetryBuffer:
         # a sample is only as new as its older half, so a lookup never pairs a new yaw with an old height
         t_us = min(t_att, t_height)
         sample = Telemetry(t_us, yaw, roll, pitch, agl, msl)
-        if self._times and t_us < self._times[-1]:  # autopilot rebooted: clock went back
-            self._times.clear()
-            self._samples.clear()
+        if self._times and t_us < self._times[-1]:  # a half older than the last sample's: nothing new to add
+            return
         if self._times and t_us == self._times[-1]:
             self._samples[-1] = sample
         else:

@@ -153,7 +153,7 @@ def hardware() -> dict[str, Any]:
     try:
         import torch
 
-        from model.train import bf16_supported
+        from model.fastpath import bf16_supported
 
         tv, bf16 = torch.__version__, bf16_supported()
         cuda = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None

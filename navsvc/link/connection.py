@@ -14,7 +14,11 @@ Besides delivering messages the connection:
 - tracks link liveness (:attr:`link_alive`: a message heard within ``link_timeout_s``); the transports reconnect
   by themselves (TCP) or never disconnect (UDP, serial);
 - optionally signs everything it sends and refuses unsigned messages (MAVLink 2 signing, pymavlink's own
-  implementation; :mod:`navsvc.link.signing`).
+  implementation; :mod:`navsvc.link.signing`);
+- drops and counts what it cannot use, never delivering it: undecodable bytes and bad CRCs (``bad_packets``),
+  message ids outside the dialect (``unknown_messages``: pymavlink returns those before any signature check, so
+  they are never "heard"), and on a datagram link (UDP) a packet cut short at the end of its datagram
+  (``truncated_packets``; its bytes are discarded so they cannot swallow the next datagram's packet).
 """
 
 from __future__ import annotations
@@ -87,6 +91,9 @@ class MavlinkConnection:
         self.autopilot_kind: int | None = None  # MAV_AUTOPILOT_* of the first autopilot heard
         self.received = 0
         self.bad_packets = 0
+        self.unknown_messages = 0
+        self.truncated_packets = 0
+        self.rx_errors = 0
         self.link_losses = 0
         self.timesync_answered = 0
         self.require_signing = bool(require_signing)
@@ -133,6 +140,13 @@ class MavlinkConnection:
     def signature_rejects(self) -> int:
         """Messages refused for a missing or bad signature (only with ``require_signing``)."""
         return int(self.codec.signing.reject_count)
+
+    def counters(self) -> dict[str, int]:
+        """What the link accepted and what it dropped, by reason, since it was opened."""
+        return {"received": self.received, "bad_packets": self.bad_packets,
+                "unknown_messages": self.unknown_messages, "truncated_packets": self.truncated_packets,
+                "signature_rejects": self.signature_rejects, "rx_errors": self.rx_errors,
+                "link_losses": self.link_losses}
 
     # -- lifecycle -------------------------------------------------------------------------------------------------
     def start(self) -> "MavlinkConnection":
@@ -245,25 +259,49 @@ class MavlinkConnection:
     # -- receiving -------------------------------------------------------------------------------------------------
     def _rx_loop(self) -> None:
         while not self._stop.is_set():
-            data = self.transport.recv(0.1)
-            if not data:
-                if self._heartbeat_hz <= 0:
-                    self._check_liveness()
-                continue
             try:
-                messages = self.codec.parse_buffer(data) or []
-            except Exception as exc:  # noqa: BLE001 - one bad packet never kills the link
-                self.bad_packets += 1
-                log.warning("%s: unparseable MAVLink data (%d bytes): %s", self.transport.address, len(data), exc)
+                self._receive_once()
+            except Exception:  # noqa: BLE001 - the receive thread must outlive any one failure
+                self.rx_errors += 1
+                log.exception("%s: receive failed", self.transport.address)
+                self._stop.wait(0.05)
+
+    def _receive_once(self) -> None:
+        data = self.transport.recv(0.1)
+        if not data:
+            if self._heartbeat_hz <= 0:
+                self._check_liveness()
+            return
+        try:
+            messages = self.codec.parse_buffer(data) or []
+        except Exception as exc:  # noqa: BLE001 - one bad packet never kills the link
+            self.bad_packets += 1
+            log.warning("%s: unparseable MAVLink data (%d bytes): %s", self.transport.address, len(data), exc)
+            messages = []
+        if self.transport.datagram and self.codec.buf_len() > 0:
+            self._discard_partial_packet()
+        for msg in messages:
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                if "signature" in str(getattr(msg, "reason", "")).lower():
+                    log.debug("%s: refused a message without a valid signature", self.transport.address)
+                else:
+                    self.bad_packets += 1
                 continue
-            for msg in messages:
-                if msg.get_type() == "BAD_DATA":
-                    if "signature" in str(getattr(msg, "reason", "")).lower():
-                        log.debug("%s: refused a message without a valid signature", self.transport.address)
-                    else:
-                        self.bad_packets += 1
-                    continue
-                self._on_message(msg)
+            if isinstance(msg, mavlink2.MAVLink_unknown):
+                self.unknown_messages += 1
+                log.debug("%s: dropped %s (not in the dialect)", self.transport.address, kind)
+                continue
+            self._on_message(msg)
+
+    def _discard_partial_packet(self) -> None:
+        """A datagram ended inside a packet: MAVLink over UDP never splits a packet across datagrams, so the rest
+        will not come; drop the bytes (counted) so that they do not swallow the next datagram's first packet."""
+        self.truncated_packets += 1
+        log.debug("%s: datagram ended %d bytes into a packet, dropped", self.transport.address, self.codec.buf_len())
+        self.codec.buf = bytearray()
+        self.codec.buf_index = 0
+        self.codec.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
     def _on_message(self, msg) -> None:
         self.received += 1

@@ -16,6 +16,10 @@ Key file formats (whitespace around text is ignored):
   same passphrase typed into MAVProxy and written into our key file gives the same key.
 
 An explicit prefix removes any doubt: ``hex:…``, ``base64:…`` or ``passphrase:…``.
+
+The key file is a secret: :func:`load_signing_key` refuses one that other users can read, or that anybody but its
+owner can change (mode bits ``0o027``, as OpenSSH refuses a private key), with the fix in the message
+(``chmod 600 FILE``). ``0600`` and ``0640`` (a service group) are accepted. Not checked on Windows.
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ from __future__ import annotations
 import base64
 import binascii
 import hashlib
+import os
+import stat
 import string
 import time
 from pathlib import Path
@@ -37,6 +43,8 @@ SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z, the epoch of MAVLi
 # ``accept_list`` in ``accept_unsigned_callback``), as the MAVLink guide suggests ("Message Signing": always accept
 # RADIO_STATUS from 3DR radios).
 DEFAULT_UNSIGNED_ALLOWED = frozenset({109, 166})
+#: permission bits a key file must not have: group write, and any access by others
+KEY_FILE_FORBIDDEN_MODE = stat.S_IWGRP | stat.S_IRWXO
 
 
 def passphrase_to_key(passphrase: str) -> bytes:
@@ -74,9 +82,24 @@ def parse_signing_key(data: bytes, where: str = "signing key") -> bytes:
     return passphrase_to_key(text)
 
 
+def check_key_file_mode(path: str | Path) -> None:
+    """:class:`LinkError` when the key file at ``path`` is readable by other users or writable by anybody but its
+    owner (see the module docstring); the message names the file, its mode and the fix."""
+    if os.name == "nt":
+        return
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    except OSError as exc:
+        raise LinkError(f"{path}: cannot read the signing key file: {exc}") from exc
+    if mode & KEY_FILE_FORBIDDEN_MODE:
+        raise LinkError(f"{path}: signing key file permissions {mode:04o} are too open (other users can read or "
+                        f"change the secret); run: chmod 600 {path}")
+
+
 def load_signing_key(path: str | Path) -> bytes:
-    """Read a key file; :class:`LinkError` naming the file if it is missing or malformed."""
+    """Read a key file; :class:`LinkError` naming the file if it is missing, malformed or too open."""
     path = Path(path)
+    check_key_file_mode(path)
     try:
         data = path.read_bytes()
     except OSError as exc:

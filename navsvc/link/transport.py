@@ -1,10 +1,13 @@
 """Byte transports for MAVLink, chosen by a pymavlink-style connection string.
 
 ``udpin:HOST:PORT`` (also ``udp:``) listens and answers the last peer heard; ``udpout:HOST:PORT`` sends to a peer
-and hears its replies (UDP has no connection to lose: both keep going through an outage);
+and hears its replies (UDP has no connection to lose: both keep going through an outage). A udpout link always
+sends to the configured peer (a datagram from anybody else is read but never redirects it) and, for a loopback
+peer, binds its reply port to 127.0.0.1 only, so nothing off this machine can reach it;
 ``tcp:HOST:PORT`` connects and reconnects with exponential backoff after a refusal or a drop;
 ``tcpin:HOST:PORT`` accepts one peer at a time and accepts the next one after a drop;
-``PATH,BAUD`` (or ``serial:PATH,BAUD``) is a serial port (needs pyserial: ``pip install navsvc[serial]``);
+``PATH,BAUD`` (or ``serial:PATH,BAUD``) is a serial port (needs pyserial: ``pip install navsvc[serial]``); when the
+device goes away (USB unplugged) it is reopened by path until it is back;
 ``loop:NAME`` is an in-process loopback pair (the first opener and the second are connected), so production code
 runs unchanged in tests, like pymodbus's NullModem.
 """
@@ -12,6 +15,7 @@ runs unchanged in tests, like pymodbus's NullModem.
 from __future__ import annotations
 
 import abc
+import ipaddress
 import logging
 import queue
 import select
@@ -26,9 +30,11 @@ log = logging.getLogger(__name__)
 
 class Transport(abc.ABC):
     """Datagram-or-stream bytes in and out. ``recv`` returns ``b""`` on timeout; neither method raises on a
-    transient failure (they log it), only :meth:`open_transport` raises for a bad address."""
+    transient failure (they log it), only :meth:`open_transport` raises for a bad address. ``datagram``: each
+    ``recv`` returns whole datagrams, so a MAVLink packet never continues into the next one (UDP)."""
 
     address: str = ""
+    datagram: bool = False
 
     @abc.abstractmethod
     def send(self, data: bytes) -> None: ...
@@ -53,18 +59,46 @@ def _host_port(text: str, address: str) -> tuple[str, int]:
     return host or "0.0.0.0", int(port)
 
 
+def _resolve(host: str) -> str:
+    """The IPv4 address of ``host`` (unchanged when it does not resolve now; sending will log the failure)."""
+    try:
+        return socket.gethostbyname(host)
+    except OSError:
+        return host
+
+
+def _reply_bind_host(peer_host: str) -> str:
+    """Where a udpout link binds its (ephemeral) reply port: 127.0.0.1 for a loopback peer, so that nothing off
+    this machine can reach it; all interfaces otherwise (the route to a remote peer may change address)."""
+    try:
+        loopback = ipaddress.ip_address(_resolve(peer_host)).is_loopback
+    except ValueError:
+        loopback = False
+    return "127.0.0.1" if loopback else "0.0.0.0"
+
+
 class UdpTransport(Transport):
+    """``listen``: bound to HOST:PORT, answering the last peer heard (udpin). Otherwise a fixed peer HOST:PORT
+    (udpout): datagrams from other senders are read (counted in ``foreign_datagrams``) but never change where we
+    send. ``datagrams`` counts the datagrams received."""
+
+    datagram = True
+
     def __init__(self, address: str, host: str, port: int, listen: bool):
         self.address = address
+        self._listen = listen
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._peer: tuple[str, int] | None = None
+        self.datagrams = 0
+        self.foreign_datagrams = 0
         try:
             if listen:
                 self._sock.bind((host, port))
             else:
-                self._sock.bind(("0.0.0.0", 0))
+                self._sock.bind((_reply_bind_host(host), 0))
                 self._peer = (host, port)
+                self._peer_resolved = (_resolve(host), port)
         except OSError as exc:
             self._sock.close()
             raise LinkError(f"{address}: cannot open UDP socket: {exc}") from exc
@@ -90,8 +124,11 @@ class UdpTransport(Transport):
         except (OSError, ValueError) as exc:
             log.debug("%s: recv failed: %s", self.address, exc)
             return b""
-        if self._peer is None or peer != self._peer:
-            self._peer = peer
+        self.datagrams += 1
+        if self._listen:
+            self._peer = peer  # udpin: answer whoever spoke last
+        elif peer != self._peer_resolved:
+            self.foreign_datagrams += 1
         return data
 
     def close(self) -> None:
@@ -232,34 +269,97 @@ class TcpTransport(Transport):
 
 
 class SerialTransport(Transport):
-    def __init__(self, address: str, path: str, baud: int):
+    """A serial port (pyserial). When the device goes away (a USB adapter unplugged: a read or write fails) the port
+    is closed and reopened by path every ``reopen_s`` until it is back (a udev ``/dev/serial/by-id`` link keeps the
+    path stable); ``drops`` counts the losses and ``reopens`` the successful reopens. A write that cannot complete
+    within ``write_timeout_s`` (nobody reading, flow control stuck) is dropped and logged, it never blocks the
+    daemon."""
+
+    def __init__(self, address: str, path: str, baud: int, reopen_s: float = 0.5, write_timeout_s: float = 0.5):
         self.address = address
         try:
             import serial  # pyserial, optional
         except ModuleNotFoundError:
             raise LinkError(f"{address}: serial links need pyserial (pip install 'navsvc[serial]')") from None
+        self._serial = serial
+        self._path, self._baud = path, baud
+        self._reopen_s, self._write_timeout_s = reopen_s, write_timeout_s
+        self._lock = threading.Lock()
+        self._next_attempt = 0.0
+        self._closed = False
+        self.drops = 0
+        self.reopens = 0
         try:
-            self._port = serial.Serial(path, baud, timeout=0)
+            self._port = self._open()
         except (OSError, ValueError, serial.SerialException) as exc:
             raise LinkError(f"{address}: cannot open serial port: {exc}") from exc
 
-    def send(self, data: bytes) -> None:
+    def _open(self):
+        return self._serial.Serial(self._path, self._baud, timeout=0, write_timeout=self._write_timeout_s)
+
+    @property
+    def connected(self) -> bool:
+        return self._port is not None
+
+    def _lost(self, port, exc: Exception) -> None:
+        """``port`` failed: close it and schedule a reopen (unless a newer port already replaced it)."""
+        with self._lock:
+            if self._port is not port or port is None:
+                return
+            self._port = None
+            self.drops += 1
+            self._next_attempt = time.monotonic() + self._reopen_s
         try:
-            self._port.write(data)
-        except OSError as exc:
-            log.warning("%s: write failed: %s", self.address, exc)
+            port.close()
+        except (OSError, self._serial.SerialException):
+            pass
+        if not self._closed:
+            log.warning("%s: serial port lost (%s); reopening every %.1f s", self.address, exc, self._reopen_s)
+
+    def _ensure(self):
+        with self._lock:
+            if self._port is None and not self._closed and time.monotonic() >= self._next_attempt:
+                try:
+                    self._port = self._open()
+                except (OSError, ValueError, self._serial.SerialException) as exc:
+                    self._next_attempt = time.monotonic() + self._reopen_s
+                    log.debug("%s: serial port not back yet: %s", self.address, exc)
+                else:
+                    self.reopens += 1
+                    log.info("%s: serial port reopened", self.address)
+            return self._port
+
+    def send(self, data: bytes) -> None:
+        port = self._ensure()
+        if port is None:
+            return
+        try:
+            port.write(data)
+        except self._serial.SerialTimeoutException:
+            log.warning("%s: write timed out after %.1f s, %d bytes dropped", self.address, self._write_timeout_s,
+                        len(data))
+        except (OSError, self._serial.SerialException) as exc:
+            self._lost(port, exc)
 
     def recv(self, timeout_s: float) -> bytes:
-        self._port.timeout = timeout_s
+        port = self._ensure()
+        if port is None:  # unplugged: wait for the next reopen attempt, do not spin
+            time.sleep(max(0.0, min(timeout_s, self._next_attempt - time.monotonic())))
+            return b""
         try:
-            first = self._port.read(1)
-            return first + self._port.read(self._port.in_waiting) if first else b""
-        except OSError as exc:
-            log.warning("%s: read failed: %s", self.address, exc)
+            port.timeout = timeout_s
+            first = port.read(1)
+            return first + port.read(port.in_waiting) if first else b""
+        except (OSError, self._serial.SerialException) as exc:
+            self._lost(port, exc)
             return b""
 
     def close(self) -> None:
-        self._port.close()
+        self._closed = True
+        with self._lock:
+            port, self._port = self._port, None
+        if port is not None:
+            port.close()
 
 
 class LoopbackTransport(Transport):

@@ -3,10 +3,12 @@
 Pipeline for one frame: the north-up UAV view is resized to the network's ``uav_size`` (96) and the window to its
 ``sat_size`` (384; :meth:`OsfpiLocalizer.window_px` asks the estimator for windows of that size, so usually no
 resampling happens); off-map window pixels are filled with the mean colour of the valid ones (as in training);
-one forward pass (bf16 autocast on CPUs with AMX/AVX-512-bf16); :func:`model.postprocess` (sigmoid, 33x33 Hanning
-filter, argmax, plus the predicted sub-pixel offset at the argmax when ``use_offset``). The network's position is in
-pixel-index coordinates of the 384 window (centre of pixel i at i); the window convention puts it at i + 0.5, and a
-window of another size is reached by scaling with ``window.size_px / sat_size``.
+one forward pass on an inference path of :mod:`model.fastpath` (default ``auto``: bf16 weights and channels-last
+activations on CPUs with AMX/AVX-512-bf16, float32 elsewhere; ``path`` overrides); :func:`model.postprocess`
+(sigmoid, 33x33 Hanning filter, argmax, plus the predicted sub-pixel offset at the argmax when ``use_offset``).
+The network's position is in pixel-index coordinates of the 384 window (centre of pixel i at i); the window
+convention puts it at i + 0.5, and a window of another size is reached by scaling with
+``window.size_px / sat_size``.
 
 Confidence (in [0, 1]): ``(p1 - p2) / p1`` where ``p1`` is the Hanning-filtered heatmap at its peak and ``p2`` the
 highest filtered value outside a disc of ``exclusion_frac * sat_size`` pixels around the peak: a single isolated peak
@@ -33,9 +35,11 @@ import torch
 
 import model as _model_pkg
 from maps import Window
-from model import create_model, postprocess
-from model.errors import ModelError
-from model.train import bf16_supported
+from model import postprocess
+from model.checkpoint import load_network
+from model.errors import CheckpointError
+from model.errors import ConfigError
+from model.fastpath import PATHS, auto_path, make_runner
 
 from ..errors import LocalizerError
 from ..preprocess import UavView
@@ -51,36 +55,12 @@ def load_weights(path: str | os.PathLike[str], arch: str | None = None) -> tuple
     """Build the network stored in ``path`` (float32, eval mode); returns it and the file's metadata (no tensors).
 
     ``arch`` overrides the architecture recorded in the file. Raises :class:`LocalizerError` for a missing or
-    unusable file.
+    unusable file (see :func:`model.checkpoint.load_network`).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise LocalizerError(f"osfpi weights file not found: {path}")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001  (pickle / zip errors of every kind)
-        raise LocalizerError(f"{path}: cannot read osfpi weights: {exc}") from exc
-    if not isinstance(payload, dict):
-        raise LocalizerError(f"{path}: not an osfpi weights file (a {type(payload).__name__})")
-    if "state_dict" in payload:  # export_weights payload
-        state, rec_arch, kwargs = payload["state_dict"], payload.get("arch"), payload.get("model_kwargs") or {}
-    elif "model" in payload and "config" in payload:  # training checkpoint (last.pt)
-        cfg = payload["config"]
-        state, rec_arch, kwargs = payload["model"], cfg.get("arch"), cfg.get("model_kwargs") or {}
-    else:
-        raise LocalizerError(f"{path}: not an osfpi weights file (keys {sorted(payload)[:6]})")
-    name = arch or rec_arch
-    if not name:
-        raise LocalizerError(f"{path}: the file records no architecture; pass arch=")
-    try:
-        net = create_model(name, **dict(kwargs))
-        net.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in state.items()})
-    except (ModelError, RuntimeError, TypeError) as exc:
-        raise LocalizerError(f"{path}: weights do not fit architecture {name!r}: {exc}") from exc
-    net.eval()
-    meta = {k: v for k, v in payload.items() if k not in ("state_dict", "model", "opt", "rng", "torch_rng")}
-    meta["arch"] = name
-    return net, meta
+        return load_network(path, arch)
+    except CheckpointError as exc:
+        raise LocalizerError(f"osfpi: {exc}") from exc
 
 
 def _resize(image: np.ndarray, size: int) -> np.ndarray:
@@ -100,7 +80,9 @@ class OsfpiLocalizer(Localizer):
 
     ``weights``: weights file (default: the shipped ``model/weights/osfpi.pt``); ``arch``: override the recorded
     architecture; ``use_offset``: add the offset head's sub-pixel refinement; ``threads``: torch CPU threads
-    (``torch.set_num_threads``, process-wide); ``bf16``: ``"auto"`` (when the CPU has fast bf16), True or False;
+    (``torch.set_num_threads``, process-wide); ``path``: inference path, ``"auto"`` or one of
+    :data:`model.fastpath.PATHS` (``fp32``, ``bf16``, ``bf16_cl``, ``compile``); ``bf16``: legacy switch, ``False``
+    means ``path="fp32"``, ``True`` means ``"bf16_cl"``, ``"auto"`` leaves ``path`` alone;
     ``device``: ``"cpu"``, ``"cuda"`` or None (CUDA when available); ``exclusion_frac``: side-peak exclusion radius
     as a fraction of ``sat_size``; ``sigma_px``: 1-sigma error of a fully confident peak in network pixels;
     ``min_confidence``: below it no fix is returned (default 0: always a fix, as the paper evaluates).
@@ -112,27 +94,41 @@ class OsfpiLocalizer(Localizer):
 
     def __init__(self, weights: str | os.PathLike[str] | None = None, arch: str | None = None,
                  use_offset: bool = True, threads: int | None = None, bf16: bool | str = "auto",
-                 device: str | None = None, exclusion_frac: float = 0.1, sigma_px: float = 3.0,
+                 device: str | None = None, path: str = "auto", exclusion_frac: float = 0.1, sigma_px: float = 3.0,
                  min_confidence: float = 0.0):
         if bf16 not in ("auto", True, False):
             raise LocalizerError(f"bf16 must be 'auto', True or False, got {bf16!r}")
         if threads:
             torch.set_num_threads(int(threads))
         self.weights = Path(weights) if weights is not None else DEFAULT_WEIGHTS
-        self.net, self.meta = load_weights(self.weights, arch)
+        net, self.meta = load_weights(self.weights, arch)
         self.arch = self.meta["arch"]
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-        self.net.to(self.device)
-        if self.device.type == "cpu":
-            self.use_bf16 = bf16_supported() if bf16 == "auto" else bool(bf16)
-        else:
-            self.use_bf16 = bf16 is not False
+        if isinstance(bf16, bool) and path == "auto":
+            path = "bf16_cl" if bf16 else "fp32"
+        if path != "auto" and path not in PATHS:
+            raise LocalizerError(f"osfpi path must be 'auto' or one of {', '.join(PATHS)}, got {path!r}")
+        self.path = auto_path(self.device) if path == "auto" else path
+        self.net = net.to(self.device)  # builds the runner of ``path``
         self.use_offset = bool(use_offset)
         self.uav_size = int(self.net.uav_size)
         self.sat_size = int(self.net.sat_size)
         self.exclusion_frac = float(exclusion_frac)
         self.sigma_px = float(sigma_px)
         self.min_confidence = float(min_confidence)
+
+    @property
+    def net(self) -> torch.nn.Module:
+        """The float32 network; assigning one rebuilds the inference runner on :attr:`path`."""
+        return self._net
+
+    @net.setter
+    def net(self, value: torch.nn.Module) -> None:
+        try:
+            self._run = make_runner(value, self.path, self.device)
+        except ConfigError as exc:
+            raise LocalizerError(f"osfpi path {self.path!r}: {exc}") from exc
+        self._net = value
 
     def window_px(self, side_m: float) -> int:
         return self.sat_size
@@ -147,9 +143,8 @@ class OsfpiLocalizer(Localizer):
             sat[~window.valid] = fill.astype(np.uint8)
         uav_t = _to_tensor(_resize(view.image, self.uav_size)).to(self.device)
         sat_t = _to_tensor(_resize(sat, self.sat_size)).to(self.device)
-        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.use_bf16):
-            out = self.net(uav_t, sat_t)
-        return out.cls.float(), None if out.offset is None else out.offset.float()
+        out = self._run(uav_t, sat_t)
+        return out.cls, out.offset
 
     def _confidence(self, filtered: np.ndarray, peak_r: int, peak_c: int) -> float:
         p1 = float(filtered[peak_r, peak_c])

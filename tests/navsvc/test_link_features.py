@@ -116,6 +116,7 @@ def test_signing_key_file_formats(tmp_path):
     from navsvc.link import load_signing_key
 
     (tmp_path / "k").write_bytes(KEY)
+    (tmp_path / "k").chmod(0o600)  # a key file others can read is refused (tests/navsvc/test_security.py)
     assert load_signing_key(tmp_path / "k") == KEY
     with pytest.raises(LinkError, match="cannot read"):
         load_signing_key(tmp_path / "missing")

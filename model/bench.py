@@ -1,0 +1,155 @@
+"""Model benchmark: the machine's matmul roofline, OS-FPI inference per fast path, training throughput.
+
+``python -m model.bench [--threads 2] [--runs 30] [--paths fp32,bf16,bf16_cl,compile] [--json OUT]`` prints one
+JSON object:
+- ``roofline``: measured fp32 and bf16 matmul throughput (TFLOP/s; 2048^3 products, best of several) on
+  ``--threads`` threads, and the time OS-FPI's arithmetic would take at the bf16 rate (2 FLOP per MAC, every
+  matrix product counted: conv/linear layers, attention, correlation);
+- ``inference``: per path, ms per frame at batch 1 (median and p95 of ``--runs`` timed runs after warm-up), the
+  ratio to the bf16 roofline time and the speed-up over ``fp32``; and whether the path's post-processed peak matches
+  ``fp32``'s within 1 px on random inputs (random weights: a numerical check, not an accuracy claim);
+- ``training``: samples/s of one optimisation step at batch 8 (fp32, and bf16 autocast), at 96/384.
+
+The network is the published ``osfpi`` with random weights (timing does not depend on the values).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from model.complexity import measure
+from model.fastpath import PATHS, bf16_supported, compiler_available, make_runner
+from model.losses import fpi_loss
+from model.postprocess import postprocess
+from model.registry import create_model
+
+
+def matmul_tflops(dtype: torch.dtype, n: int = 2048, reps: int = 8) -> float:
+    """Best-of-3 throughput of ``reps`` n x n x n matrix products in ``dtype``."""
+    a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    for _ in range(2):
+        a @ b
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            a @ b
+        best = min(best, (time.perf_counter() - t0) / reps)
+    return 2 * n ** 3 / best / 1e12
+
+
+def _time_ms(fn, runs: int, warmup: int = 3) -> list[float]:
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        out.append((time.perf_counter() - t0) * 1e3)
+    return out
+
+
+def inference(paths: list[str], runs: int, roofline_ms: float, seed: int = 0) -> dict[str, Any]:
+    torch.manual_seed(seed)
+    net = create_model("osfpi").eval()
+    gen = torch.Generator().manual_seed(seed)
+    inputs = [(torch.rand(1, 3, 96, 96, generator=gen), torch.rand(1, 3, 384, 384, generator=gen)) for _ in range(8)]
+    uav, sat = inputs[0]
+    res: dict[str, Any] = {}
+    ref_peaks = None
+    for path in paths:
+        if path == "compile" and not compiler_available():
+            res[path] = {"skipped": "no C++ compiler"}
+            continue
+        t0 = time.perf_counter()
+        run = make_runner(net, path)
+        run(uav, sat)  # compiles, for "compile"
+        first_s = time.perf_counter() - t0
+        ts = _time_ms(lambda: run(uav, sat), runs)
+        peaks = np.array([postprocess(*run(u, s)).rc[0].numpy() for u, s in inputs])
+        if path == "fp32":
+            ref_peaks = peaks
+        row = {"median_ms": round(float(np.median(ts)), 2), "p95_ms": round(float(np.percentile(ts, 95)), 2),
+               "runs": runs, "first_call_s": round(first_s, 2),
+               "x_roofline": round(float(np.median(ts)) / roofline_ms, 2)}
+        if ref_peaks is not None:
+            dev = np.abs(peaks - ref_peaks).max(axis=1)
+            row["peak_within_1px_of_fp32"] = f"{int((dev <= 1).sum())}/{len(dev)}"
+        res[path] = row
+    if "fp32" in res:
+        base = res["fp32"]["median_ms"]
+        for row in res.values():
+            if "median_ms" in row:
+                row["speedup_vs_fp32"] = round(base / row["median_ms"], 2)
+    return res
+
+
+def training(batch: int = 8, steps: int = 3, seed: int = 0) -> dict[str, Any]:
+    torch.manual_seed(seed)
+    net = create_model("osfpi").train()
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-4)
+    uav, sat = torch.rand(batch, 3, 96, 96), torch.rand(batch, 3, 384, 384)
+    gt = torch.rand(batch, 2) * 0.8 + 0.1
+    out: dict[str, Any] = {"batch": batch}
+    modes = [("fp32", False)] + ([("bf16", True)] if bf16_supported() else [])
+    for name, bf16 in modes:
+        def step() -> None:
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                o = net(uav, sat)
+            loss = fpi_loss(type(o)(o.cls.float(), o.offset.float()), gt).total
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        ts = _time_ms(step, steps, warmup=1)
+        out[f"{name}_samples_per_s"] = round(batch / (float(np.median(ts)) / 1e3), 2)
+    return out
+
+
+def run_all(threads: int, runs: int, paths: list[str], train: bool = True) -> dict[str, Any]:
+    torch.set_num_threads(threads)
+    fp32, bf16 = matmul_tflops(torch.float32), matmul_tflops(torch.bfloat16)
+    cx = measure(create_model("osfpi"))
+    macs = cx.macs  # every matrix product, attention and correlation included
+    roofline_ms = 2 * macs / (bf16 * 1e12) * 1e3
+    out: dict[str, Any] = {
+        "threads": threads, "torch": torch.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "roofline": {"fp32_tflops": round(fp32, 3), "bf16_tflops": round(bf16, 3), "osfpi_gmac": round(macs / 1e9, 3),
+                     "osfpi_layer_gmac": round(cx.layer_macs / 1e9, 3),
+                     "osfpi_bf16_roofline_ms": round(roofline_ms, 2)},
+        "inference": inference(paths, runs, roofline_ms),
+    }
+    if train:
+        out["training"] = training()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m model.bench", description=__doc__.splitlines()[0])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--runs", type=int, default=30)
+    p.add_argument("--paths", default=",".join(PATHS), help=f"comma-separated, of {', '.join(PATHS)}")
+    p.add_argument("--no-train", action="store_true", help="skip the training-throughput measurement")
+    p.add_argument("--json", help="also write the result here")
+    args = p.parse_args(argv)
+    paths = [x for x in args.paths.split(",") if x]
+    bad = [x for x in paths if x not in PATHS]
+    if bad:
+        p.error(f"unknown path(s) {', '.join(bad)}; known: {', '.join(PATHS)}")
+    res = run_all(args.threads, args.runs, paths, train=not args.no_train)
+    text = json.dumps(res, indent=2)
+    print(text)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            f.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""Accuracy guard of the inference fast paths: a fast path must put the heatmap peak where float32 puts it.
+
+For every (UAV image, satellite crop) pair of a UL14-layout test set, the OS-FPI localizer runs twice on the same
+inputs — once on the ``fp32`` path, once on the fast path — and the post-processed positions (with and without the
+offset refinement) are compared in network pixels (row, col of the ``sat_size`` window). The guard holds when the
+share of pairs whose position moved by at most ``tol_px`` (Chebyshev distance, both refinements) is at least
+``min_share``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..localizers.osfpi import OsfpiLocalizer
+from ..preprocess import UavView
+from .ul14_eval import EvalError, crop_georef, crop_window, read_rgb
+
+
+@dataclass(frozen=True)
+class GuardResult:
+    dataset: str
+    fast_path: str
+    pairs: int
+    within_tol: int
+    share_within_tol: float
+    max_deviation_px: float
+    tol_px: float
+    min_share: float
+    fp32_ms: float
+    fast_ms: float
+
+    @property
+    def holds(self) -> bool:
+        return self.pairs > 0 and self.share_within_tol >= self.min_share
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "holds": self.holds}
+
+
+def _positions_px(loc: OsfpiLocalizer, view: UavView, window) -> np.ndarray:
+    """Post-processed positions (one row per refinement) in network pixels of the ``sat_size`` window."""
+    variants = loc.localize_variants(view, window)
+    scale = window.size_px / loc.sat_size
+    rows = [(f.row / scale - 0.5, f.col / scale - 0.5) for _, f in sorted(variants.items()) if f is not None]
+    return np.array(rows, float)
+
+
+def check_fast_path(root: str | Path, fast_path: str, *, weights: str | None = None, limit: int | None = None,
+                    tol_px: float = 1.0, min_share: float = 0.99, samples: Sequence | None = None) -> GuardResult:
+    """Compare ``fast_path`` with ``fp32`` on the UL14-layout test set at ``root`` (first ``limit`` UAV images)."""
+    root = Path(root)
+    if samples is None:
+        from model.data.ul14 import read_ul14_test
+
+        samples = read_ul14_test(root)
+    samples = list(samples)[: limit] if limit is not None else list(samples)
+    if not samples:
+        raise EvalError(f"{root}: no test samples for the accuracy guard")
+    ref = OsfpiLocalizer(weights=weights, path="fp32")
+    fast = OsfpiLocalizer(weights=weights, path=fast_path)
+    devs: list[float] = []
+    t_ref = t_fast = 0.0
+    for sample in samples:
+        view = UavView(image=read_rgb(sample.uav_path), footprint_m=float("nan"))
+        for crop in sample.crops:
+            _, side_m, _, _ = crop_georef(crop)
+            window = crop_window(crop, read_rgb(crop.path), ref.window_px(side_m))
+            t0 = time.perf_counter()
+            a = _positions_px(ref, view, window)
+            t1 = time.perf_counter()
+            b = _positions_px(fast, view, window)
+            t2 = time.perf_counter()
+            t_ref, t_fast = t_ref + t1 - t0, t_fast + t2 - t1
+            if a.shape != b.shape:  # one path gave a fix, the other none
+                devs.append(float("inf"))
+            else:
+                devs.append(float(np.max(np.abs(a - b))) if a.size else 0.0)
+    d = np.array(devs)
+    within = int(np.sum(d <= tol_px))
+    n = len(devs)
+    return GuardResult(dataset=str(root), fast_path=fast.path, pairs=n, within_tol=within,
+                       share_within_tol=within / n, max_deviation_px=float(d.max()), tol_px=float(tol_px),
+                       min_share=float(min_share), fp32_ms=1e3 * t_ref / n, fast_ms=1e3 * t_fast / n)
