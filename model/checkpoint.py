@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+import pickle
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
@@ -42,7 +43,7 @@ def read_state_dict(path: str | os.PathLike[str]) -> dict[str, torch.Tensor]:
     """Read a ``.pth``/``.pt`` file (tensors only, ``weights_only``) and unwrap ``{"state_dict": ...}`` etc."""
     try:
         obj = torch.load(os.fspath(path), map_location="cpu", weights_only=True)
-    except (OSError, RuntimeError, ValueError) as exc:  # unreadable, or not a weights-only pickle
+    except (OSError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:  # unreadable / not weights-only
         raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from exc
     return unwrap_state_dict(obj)
 

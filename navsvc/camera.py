@@ -247,44 +247,59 @@ class FrameFeed(FrameSource):
 
     One slot, latest frame wins: a push replaces a frame the consumer has not taken yet (counted in ``dropped``).
     ``push(frame, wait=True)`` blocks until the consumer has taken the frame *and* asked for the next one, i.e. has
-    finished processing it — what a replay needs to run as fast as the daemon can, without dropping.
+    finished processing it — what a replay needs to run as fast as the daemon can, without dropping. A waiting push
+    whose frame is replaced before the consumer takes it returns False at once.
     """
 
     def __init__(self) -> None:
         self._cond = threading.Condition()
         self._slot: Frame | None = None
+        self._slot_seq = 0  # sequence number of the frame in the slot
+        self._current_seq = 0  # sequence number of the frame the consumer took last
         self._closed = False
         self._taken = 0
         self._pushed = 0
-        self._asked = 0
+        self._waiting: dict[int, str] = {}  # seq of a waiting push -> "pending" | "taken" | "done" | "dropped"
         self.dropped = 0
         self.skipped = 0
 
     def push(self, frame: Frame, wait: bool = False, timeout_s: float = 60.0) -> bool:
-        """Offer a frame; with ``wait`` return once the consumer is done with it (False on timeout/close)."""
+        """Offer a frame; with ``wait`` return once the consumer is done with it (False on timeout/close, or when a
+        newer frame replaced it first)."""
         with self._cond:
             if self._closed:
                 return False
             if self._slot is not None:
                 self.dropped += 1
-            self._slot = frame
+                if self._slot_seq in self._waiting:
+                    self._waiting[self._slot_seq] = "dropped"
             self._pushed += 1
             my_seq = self._pushed
+            self._slot, self._slot_seq = frame, my_seq
             self._cond.notify_all()
             if not wait:
                 return True
-            ok = self._cond.wait_for(lambda: self._closed or self._asked > my_seq, timeout=timeout_s)
-            return bool(ok) and not (self._closed and self._asked <= my_seq)
+            self._waiting[my_seq] = "pending"
+            try:
+                self._cond.wait_for(lambda: self._closed or self._waiting[my_seq] in ("done", "dropped"),
+                                    timeout=timeout_s)
+                return self._waiting[my_seq] == "done"
+            finally:
+                del self._waiting[my_seq]
 
     def __iter__(self) -> Iterator[Frame]:
         while True:
             with self._cond:
-                self._asked += 1
+                if self._waiting.get(self._current_seq) == "taken":  # asking again: done with the last frame
+                    self._waiting[self._current_seq] = "done"
                 self._cond.notify_all()
                 self._cond.wait_for(lambda: self._closed or self._slot is not None)
                 if self._slot is None:
                     return
                 frame, self._slot = self._slot, None
+                self._current_seq = self._slot_seq
+                if self._current_seq in self._waiting:
+                    self._waiting[self._current_seq] = "taken"
                 self._taken += 1
             yield frame
 

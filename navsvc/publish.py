@@ -10,9 +10,10 @@ degree over a mosaic, so the covariance is not rotated further). Time: GPS_INPUT
 ``time_usec`` on the clock the autopilot expects (``local_time_us(t_ap_us)``: our monotonic clock, which PX4
 converts through TIMESYNC); HIL_GPS takes UTC.
 
-Integrity: one rule (:func:`trustworthy`) decides whether an output may claim a good fix: GPS_INPUT and HIL_GPS
-``fix_type`` 3 and ODOMETRY ``quality`` > 0 only for a TRACKING estimate whose confidence reaches ``[gps_input]
-min_confidence_3d``; otherwise GPS_INPUT/HIL_GPS say "no fix" (1) and ODOMETRY says "failed" (-1).
+Integrity: one rule (:func:`trustworthy`; :func:`navsvc.outputs.gps_input_fields` applies the same one) decides
+whether an output may claim a good fix: GPS_INPUT and HIL_GPS ``fix_type`` 3 and ODOMETRY ``quality`` > 0 only for
+a TRACKING estimate whose confidence reaches ``[gps_input] min_confidence_3d``; otherwise GPS_INPUT/HIL_GPS say
+"no fix" (1) and ODOMETRY says "failed" (-1).
 """
 
 from __future__ import annotations

@@ -12,13 +12,15 @@ Besides delivering messages the connection:
   for HIL_GPS (see :mod:`navsvc.outputs.hil_gps`);
 - answers TIMESYNC requests and sends its own, feeding :attr:`clock` (:class:`~navsvc.link.timesync.ClockSync`);
 - tracks link liveness (:attr:`link_alive`: a message heard within ``link_timeout_s``); the transports reconnect
-  by themselves (TCP) or never disconnect (UDP, serial);
+  by themselves (TCP, and serial after an unplug) or never disconnect (UDP);
 - optionally signs everything it sends and refuses unsigned messages (MAVLink 2 signing, pymavlink's own
   implementation; :mod:`navsvc.link.signing`);
 - drops and counts what it cannot use, never delivering it: undecodable bytes and bad CRCs (``bad_packets``),
   message ids outside the dialect (``unknown_messages``: pymavlink returns those before any signature check, so
   they are never "heard"), and on a datagram link (UDP) a packet cut short at the end of its datagram
-  (``truncated_packets``; its bytes are discarded so they cannot swallow the next datagram's packet).
+  (``truncated_packets``): when the next datagram starts with a packet that parses on its own, the cut-short bytes
+  are dropped instead of swallowing it. Otherwise UDP is parsed as a byte stream, so a transparent serial-to-UDP
+  bridge that splits packets across datagrams still works.
 """
 
 from __future__ import annotations
@@ -273,13 +275,11 @@ class MavlinkConnection:
                 self._check_liveness()
             return
         try:
-            messages = self.codec.parse_buffer(data) or []
+            messages = self._parse(data)
         except Exception as exc:  # noqa: BLE001 - one bad packet never kills the link
             self.bad_packets += 1
             log.warning("%s: unparseable MAVLink data (%d bytes): %s", self.transport.address, len(data), exc)
             messages = []
-        if self.transport.datagram and self.codec.buf_len() > 0:
-            self._discard_partial_packet()
         for msg in messages:
             kind = msg.get_type()
             if kind == "BAD_DATA":
@@ -294,14 +294,23 @@ class MavlinkConnection:
                 continue
             self._on_message(msg)
 
-    def _discard_partial_packet(self) -> None:
-        """A datagram ended inside a packet: MAVLink over UDP never splits a packet across datagrams, so the rest
-        will not come; drop the bytes (counted) so that they do not swallow the next datagram's first packet."""
-        self.truncated_packets += 1
-        log.debug("%s: datagram ended %d bytes into a packet, dropped", self.transport.address, self.codec.buf_len())
-        self.codec.buf = bytearray()
-        self.codec.buf_index = 0
-        self.codec.expected_length = mavlink2.HEADER_LEN_V1 + 2
+    def _parse(self, data: bytes) -> list:
+        """Messages in ``data``. On a datagram link with a packet left unfinished by the previous datagram, a
+        datagram that starts with a packet of its own is tried alone first: when its first packet is good, the
+        unfinished bytes were a packet cut short (counted in ``truncated_packets``) and are dropped; otherwise the
+        datagram continues the byte stream (a bridge that split a packet)."""
+        codec = self.codec
+        if self.transport.datagram and codec.buf_len() > 0 and data[:1] in (b"\xfd", b"\xfe"):
+            pending = (codec.buf, codec.buf_index, codec.expected_length)
+            codec.buf, codec.buf_index, codec.expected_length = bytearray(), 0, mavlink2.HEADER_LEN_V1 + 2
+            first = codec.parse_char(data)
+            if first is not None and first.get_type() != "BAD_DATA":
+                self.truncated_packets += 1
+                log.debug("%s: %d bytes of a packet cut short dropped", self.transport.address,
+                          len(pending[0]) - pending[1])
+                return [first] + (codec.parse_buffer(b"") or [])
+            codec.buf, codec.buf_index, codec.expected_length = pending
+        return codec.parse_buffer(data) or []
 
     def _on_message(self, msg) -> None:
         self.received += 1

@@ -18,8 +18,8 @@ Key file formats (whitespace around text is ignored):
 An explicit prefix removes any doubt: ``hex:…``, ``base64:…`` or ``passphrase:…``.
 
 The key file is a secret: :func:`load_signing_key` refuses one that other users can read, or that anybody but its
-owner can change (mode bits ``0o027``, as OpenSSH refuses a private key), with the fix in the message
-(``chmod 600 FILE``). ``0600`` and ``0640`` (a service group) are accepted. Not checked on Windows.
+owner can change (any of the mode bits ``0o027``), with the fix in the message (``chmod 600 FILE``). ``0600``,
+``0400`` and ``0640`` (readable by a service group) are accepted. Not checked on Windows.
 """
 
 from __future__ import annotations

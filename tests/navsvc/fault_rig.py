@@ -177,6 +177,7 @@ class UdpDaemonRig:
 
     def start_tracking(self, t_us: int = 1_000_000, **state) -> object:
         """Autopilot HEARTBEAT + telemetry with a GNSS fix at the map centre, one frame there: the GPS_INPUT."""
+        t_us = t_us // 1000 * 1000  # MAVLink's time_boot_ms resolution
         n = len(self.gps_inputs())
         self.ap.heartbeat()
         assert wait_for(lambda: self.link.autopilot_sysid is not None, 3.0)
