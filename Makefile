@@ -27,8 +27,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	@echo "make bench is reserved for Step 7 (issue 8); nothing to measure yet." >&2
-	@exit 2
+	$(PY) -m sim.bench --out bench.json --readme README.md
 
 clean:
 	rm -rf $(VENV) reports build *.egg-info
