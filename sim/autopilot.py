@@ -3,8 +3,10 @@
 It announces itself with HEARTBEAT (an ArduPilot or PX4 copter, ``flavour``), streams the vehicle state it is given
 (ATTITUDE, GLOBAL_POSITION_INT, GPS_RAW_INT while GNSS is available), records every GPS_INPUT it receives
 (:attr:`AutopilotEmulator.gps_inputs`) and judges every GPS_INPUT, HIL_GPS, ODOMETRY and VISION_POSITION_ESTIMATE by
-that flight stack's rules (:mod:`sim.acceptance`): :attr:`AutopilotEmulator.verdicts`. GLOBAL_POSITION_INT carries
-the last position the emulated EKF *accepted* (or the GNSS position before denial), never the replay's ground truth.
+that flight stack's rules (:mod:`sim.acceptance`): :attr:`AutopilotEmulator.verdicts`, and every judged message
+decoded to WGS84 with its verdict in :attr:`AutopilotEmulator.positions`. GLOBAL_POSITION_INT carries the last
+position the emulated EKF *accepted* (or the GNSS position before denial), never the replay's ground truth, unless
+the caller streams its own navigation estimate (``send_state(..., position_latlon=...)``, the closed loop).
 ODOMETRY / VISION_POSITION_ESTIMATE positions are NED metres from the EKF origin: the first GNSS position streamed,
 or a SET_GPS_GLOBAL_ORIGIN received.
 """
@@ -16,7 +18,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Callable, Mapping
 
 from pyproj import Geod
 
@@ -48,6 +50,25 @@ class ReceivedGpsInput:
     ignore_flags: int
 
 
+@dataclass(frozen=True)
+class ReceivedPosition:
+    """A judged position message (GPS_INPUT, HIL_GPS, ODOMETRY, VISION_POSITION_ESTIMATE) decoded to WGS84, with the
+    local receipt time (``time.monotonic``) and the verdict. ``accuracy_m``: the reported horizontal 1-sigma
+    (GPS_INPUT ``horiz_accuracy``; HIL_GPS ``eph`` / 100; ODOMETRY / VISION_POSITION_ESTIMATE
+    ``sqrt(var_north + var_east)`` from the pose covariance), ``None`` when unknown; ``good``: the message claims a
+    usable fix (fix_type >= 3; ODOMETRY quality > 0). ODOMETRY / VISION_POSITION_ESTIMATE NED positions are
+    placed from the EKF origin; before one is known ``lat_deg``/``lon_deg`` are ``None``."""
+
+    msg_type: str
+    rx_monotonic_s: float
+    time_usec: int
+    lat_deg: float | None
+    lon_deg: float | None
+    accuracy_m: float | None
+    good: bool
+    verdict: Verdict
+
+
 class AutopilotEmulator:
     """``address`` is where the emulator listens (``udpin:127.0.0.1:0`` picks a free port, see :attr:`port`).
 
@@ -74,6 +95,7 @@ class AutopilotEmulator:
         self._lock = threading.Lock()
         self.gps_inputs: list[ReceivedGpsInput] = []  # every GPS_INPUT received, accepted or not
         self.verdicts: list[Verdict] = []  # one per judged message, in arrival order
+        self.positions: list[ReceivedPosition] = []  # the same messages, decoded, in arrival order
         self.companion_heartbeats = 0
         self._ekf_latlon: tuple[float, float] | None = None
         self.origin: tuple[float, float] | None = None  # EKF origin (lat, lon) for NED positions
@@ -117,6 +139,7 @@ class AutopilotEmulator:
             if verdict.accepted and kind in ("ODOMETRY", "VISION_POSITION_ESTIMATE") and self.origin is None:
                 verdict = Verdict.reject(kind, verdict.time_usec, "no_origin", f"{kind} not used: EKF origin not set")
             self.verdicts.append(verdict)
+            self.positions.append(self._decode(kind, msg, verdict))
             if not verdict.accepted:
                 log.debug("%s rejected: %s", kind, verdict.text)
                 return
@@ -124,6 +147,26 @@ class AutopilotEmulator:
                 self._ekf_latlon = (msg.lat / 1e7, msg.lon / 1e7)
             else:
                 self._ekf_latlon = ned_to_latlon(self.origin, float(msg.x), float(msg.y))
+
+    def _decode(self, kind: str, msg, verdict: Verdict) -> ReceivedPosition:
+        """The message as a :class:`ReceivedPosition` (caller holds the lock)."""
+        rx = time.monotonic()
+        t = int(verdict.time_usec)
+        if kind == "GPS_INPUT":
+            return ReceivedPosition(kind, rx, t, msg.lat / 1e7, msg.lon / 1e7, float(msg.horiz_accuracy),
+                                    int(msg.fix_type) >= 3, verdict)
+        if kind == "HIL_GPS":
+            eph = int(msg.eph)
+            return ReceivedPosition(kind, rx, t, msg.lat / 1e7, msg.lon / 1e7, None if eph >= 65535 else eph / 100.0,
+                                    int(msg.fix_type) >= 3, verdict)
+        cov = list(getattr(msg, "pose_covariance", None) or getattr(msg, "covariance", None) or [])
+        acc = math.sqrt(cov[0] + cov[6]) if len(cov) >= 7 and all(math.isfinite(c) for c in cov[:7]) \
+            and cov[0] + cov[6] >= 0 else None
+        lat = lon = None
+        if self.origin is not None and math.isfinite(msg.x) and math.isfinite(msg.y):
+            lat, lon = ned_to_latlon(self.origin, float(msg.x), float(msg.y))
+        good = int(getattr(msg, "quality", 100)) > 0 if kind == "ODOMETRY" else True
+        return ReceivedPosition(kind, rx, t, lat, lon, acc, good, verdict)
 
     def rejected(self, msg_types: tuple[str, ...] = JUDGED_TYPES) -> dict[str, int]:
         """Rejections so far by reason code, for messages of ``msg_types``."""
@@ -146,6 +189,31 @@ class AutopilotEmulator:
     def wait_for_verdicts(self, count: int, timeout_s: float = 2.0) -> bool:
         return wait_for(lambda: len(self.verdicts) >= count, timeout_s)
 
+    def position_count(self) -> int:
+        with self._lock:
+            return len(self.positions)
+
+    def positions_of(self, msg_type: str) -> list[ReceivedPosition]:
+        """The received position messages of one type, in arrival order (a copy)."""
+        with self._lock:
+            return [p for p in self.positions if p.msg_type == msg_type]
+
+    def wait_for_position(self, match: Callable[[ReceivedPosition], bool], start: int = 0,
+                          timeout_s: float = 2.0) -> ReceivedPosition | None:
+        """The first received position message from index ``start`` on for which ``match`` is true, waiting up to
+        ``timeout_s`` for it; ``None`` if none came."""
+        found: list[ReceivedPosition] = []
+
+        def look() -> bool:
+            with self._lock:
+                hit = next((p for p in self.positions[start:] if match(p)), None)
+            if hit is not None:
+                found.append(hit)
+            return hit is not None
+
+        wait_for(look, timeout_s, poll_s=0.001)
+        return found[0] if found else None
+
     @property
     def ekf_latlon(self) -> tuple[float, float] | None:
         """The emulated EKF's position (what GLOBAL_POSITION_INT reports), None before any."""
@@ -153,9 +221,12 @@ class AutopilotEmulator:
             return self._ekf_latlon
 
     def send_state(self, t_boot_us: int, yaw_deg: float, alt_agl_m: float, alt_msl_m: float | None,
-                   gnss_latlon: tuple[float, float] | None, roll_deg: float = 0.0, pitch_deg: float = 0.0) -> None:
+                   gnss_latlon: tuple[float, float] | None, roll_deg: float = 0.0, pitch_deg: float = 0.0,
+                   position_latlon: tuple[float, float] | None = None) -> None:
         """Stream one state sample: ATTITUDE, then GPS_RAW_INT (when ``gnss_latlon`` is given), then
-        GLOBAL_POSITION_INT. Yaw is degrees clockwise from north; MAVLink gets radians in (-pi, pi]."""
+        GLOBAL_POSITION_INT. Yaw is degrees clockwise from north; MAVLink gets radians in (-pi, pi].
+        ``position_latlon`` (WGS84): the position GLOBAL_POSITION_INT reports instead of the emulated EKF's (a
+        caller-run navigation filter, :mod:`sim.closed_loop`)."""
         ms = int(t_boot_us // 1000)
         yaw_rad = math.atan2(math.sin(math.radians(yaw_deg)), math.cos(math.radians(yaw_deg)))
         c = self.connection
@@ -170,7 +241,7 @@ class AutopilotEmulator:
                 if self.origin is None:
                     self.origin = gnss_latlon
         with self._lock:
-            ekf = self._ekf_latlon or (0.0, 0.0)
+            ekf = position_latlon or self._ekf_latlon or (0.0, 0.0)
         hdg_cdeg = int(round(yaw_deg % 360.0 * 100)) % 36000
         c.send(c.codec.global_position_int_encode(ms, int(round(ekf[0] * 1e7)), int(round(ekf[1] * 1e7)), alt_mm,
                                                   int(round(alt_agl_m * 1000)), 0, 0, 0, hdg_cdeg))

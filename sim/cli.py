@@ -5,20 +5,33 @@ Sequence formats (``--format``, detected from SEQUENCE when omitted, :func:`dete
 ``--frame-interval-s``; without ``--map`` the place's mosaic is built from its satellite crops into the report
 folder, or a temporary one), ``tlog`` (a ``.tlog`` / ``.bin`` log with ``--frames DIR``, ``--time-offset-s``,
 ``--ground-alt-m``).
+
+``--synthetic`` replays a synthetic flight instead (:mod:`sim.synthetic`): a lawn-mower over the valid area of
+``--map`` at ``--alt-m`` and ``--speed-mps``, ``--frames N`` frames (SEQUENCE is not given). ``--autopilot`` and
+``--output`` choose the emulated flight stack and the message the daemon sends (``--param NAME=VALUE`` sets an
+autopilot parameter), ``--realtime`` paces frames by their timestamps, ``--closed-loop`` adds the navigation
+drift comparison (:mod:`sim.closed_loop`), and ``--compare ncc,sift`` replays the same sequence with each localizer,
+prints one table and writes one report per localizer into ``--report``/<localizer>/. Plots
+(:mod:`sim.plots`) are written beside every report.json unless ``--no-plots``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import tempfile
 from pathlib import Path
 
 from navsvc.localizers import available_localizers
 
-from .errors import SequenceError, SimError
-from .replay import replay
+from .closed_loop import ClosedLoopConfig
+from .errors import SequenceError, SimConfigError, SimError
+from .plots import write_plots
+from .replay import AUTOPILOTS, OUTPUTS, replay
+from .scoring import ReplayReport
 from .sequence import FolderCsvSequence, Sequence
+from .synthetic import YAW_MODES, CameraSpec, SyntheticFlight, SyntheticSequence, YawSpec
 from .tlog_sequence import LOG_SUFFIXES, POSITION_SOURCES, TlogSequence
 from .ul14_sequence import DEFAULT_FRAME_INTERVAL_S, Ul14Sequence, is_ul14_root
 
@@ -45,12 +58,39 @@ def detect_format(path: str | Path) -> str:
 
 def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
     p = sub.add_parser("replay", help="replay a recorded flight through the daemon and score it")
-    p.add_argument("sequence", help="sequence: folder (flight.csv + photos/), UL14 root, or .tlog/.bin log")
+    p.add_argument("sequence", nargs="?",
+                   help="sequence: folder (flight.csv + photos/), UL14 root, or .tlog/.bin log (not with --synthetic)")
     p.add_argument("--format", choices=FORMATS, help="sequence format (default: detected from SEQUENCE)")
     p.add_argument("--map", help="georeferenced map (GeoTIFF); required except for ul14")
     p.add_argument("--localizer", default="ncc", choices=available_localizers())
     p.add_argument("--hfov-deg", type=float, help="camera horizontal field of view (default: camera.json)")
-    p.add_argument("--report", help="folder for report.json")
+    p.add_argument("--report", help="folder for report.json and the plots")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the PNG plots beside report.json")
+    p.add_argument("--autopilot", default="ardupilot", choices=AUTOPILOTS, help="emulated flight stack's rules")
+    p.add_argument("--output", default="gps_input", choices=OUTPUTS, help="position message the daemon sends")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="autopilot parameter over the flavour's defaults, e.g. EK3_CHECK_SCALE=300 (repeatable)")
+    p.add_argument("--realtime", action="store_true", help="push frames at their timestamps (default: as fast as "
+                                                            "the daemon goes)")
+    p.add_argument("--compare", metavar="LOC,LOC",
+                   help="replay with each of these localizers (comma-separated); one report folder each")
+    s = p.add_argument_group("synthetic flight")
+    s.add_argument("--synthetic", action="store_true", help="fly a synthetic lawn-mower over --map's valid area")
+    s.add_argument("--alt-m", type=float, default=100.0, help="synthetic: height above ground, m (default 100)")
+    s.add_argument("--speed-mps", type=float, default=10.0, help="synthetic: ground speed, m/s (default 10)")
+    s.add_argument("--frame-rate-hz", type=float, default=1.0, help="synthetic: frames per second (default 1)")
+    s.add_argument("--yaw", default="along_track", choices=YAW_MODES, help="synthetic: yaw behaviour")
+    s.add_argument("--yaw-step-deg", type=float, default=10.0,
+                   help="synthetic: heading change per frame with --yaw steps (default 10)")
+    s.add_argument("--image-px", default="640x480", help="synthetic: frame WIDTHxHEIGHT (default 640x480)")
+    c = p.add_argument_group("closed loop")
+    c.add_argument("--closed-loop", action="store_true",
+                   help="compare the vehicle's drift corrected by accepted fixes with pure dead reckoning")
+    c.add_argument("--corridor-m", type=float, default=20.0, help="closed loop: corridor half-width, m (default 20)")
+    c.add_argument("--drift-bias-mps", type=float, default=0.3, help="closed loop: velocity bias, m/s (default 0.3)")
+    c.add_argument("--drift-walk", type=float, default=0.02,
+                   help="closed loop: velocity random walk, m/s/sqrt(s) (default 0.02)")
+    c.add_argument("--seed", type=int, default=0, help="closed loop and synthetic: random seed (default 0)")
     u = p.add_argument_group("ul14")
     u.add_argument("--place", help="UL14 place (folder prefix before the first '_')")
     u.add_argument("--height", help="UL14 height folder (second part of the folder name)")
@@ -58,7 +98,7 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
                    help=f"UL14 time between frames, s (default {DEFAULT_FRAME_INTERVAL_S:g})")
     t = p.add_argument_group("tlog")
     t.add_argument("--frames", help="tlog: folder of frames (frames.csv: file, time_s | time_usec; or timestamped "
-                                    "file names)")
+                                    "file names); --synthetic: number of frames")
     t.add_argument("--time-offset-s", type=float, default=0.0, help="tlog: added to frame times to get log time")
     t.add_argument("--ground-alt-m", type=float, help="tlog: ground altitude AMSL, m (default: height above home)")
     t.add_argument("--position-source", default="auto", choices=POSITION_SOURCES,
@@ -80,11 +120,69 @@ def _open(fmt: str, args: argparse.Namespace) -> Sequence:
     return FolderCsvSequence(args.sequence)
 
 
+def _synthetic(args: argparse.Namespace, cache_dir: Path) -> SyntheticSequence:
+    if args.sequence is not None:
+        raise SequenceError(f"--synthetic flies over --map and takes no SEQUENCE, got {args.sequence!r}")
+    if args.map is None:
+        raise SequenceError("--synthetic needs --map")
+    try:
+        n_frames = None if args.frames is None else int(args.frames)
+        width, height = (int(v) for v in args.image_px.lower().split("x"))
+    except ValueError:
+        raise SimConfigError(f"--synthetic needs --frames N (an integer, got {args.frames!r}) and --image-px "
+                             f"WIDTHxHEIGHT (got {args.image_px!r})") from None
+    camera = CameraSpec(args.hfov_deg if args.hfov_deg is not None else CameraSpec.hfov_deg, width, height)
+    flight = SyntheticFlight(alt_agl_m=args.alt_m, speed_mps=args.speed_mps, frame_rate_hz=args.frame_rate_hz,
+                             n_frames=n_frames, yaw=YawSpec(args.yaw, 0.0, args.yaw_step_deg), camera=camera,
+                             seed=args.seed)
+    return SyntheticSequence(args.map, flight, cache_dir=cache_dir)
+
+
+def _params(pairs: list[str]) -> dict[str, float]:
+    out = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise SimConfigError(f"--param must be NAME=NUMBER, got {pair!r}")
+    return out
+
+
+def compare_table(reports: list[ReplayReport]) -> str:
+    """One row per localizer: fixes, error, CEP, availability, time to first fix, lock losses, latency, speed."""
+    def f(v: float | None) -> str:
+        return "-" if v is None else f"{v:.1f}"
+
+    head = ("localizer", "fixes", "median m", "p95 m", "CEP50 m", "within 10 m", "TTFF s", "lock losses",
+            "latency p50 ms", "fps")
+    rows = [head] + [(r.localizer, f"{r.fixes}/{r.frames}", f(r.error_m["median"]), f(r.error_m["p95"]), f(r.cep50_m),
+                      f"{100 * r.within_m['10']:.0f}%", f(r.time_to_first_fix_s), str(r.lock_losses),
+                      f(r.latency_ms.get("p50")), f"{r.fps:.2f}") for r in reports]
+    widths = [max(len(row[i]) for row in rows) for i in range(len(head))]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in rows)
+
+
 def _replay(args: argparse.Namespace) -> int:
-    fmt = args.format or detect_format(args.sequence)
-    sequence = _open(fmt, args)
-    hfov = None if fmt == "ul14" else args.hfov_deg  # UL14: the field of view is part of the sequence's scale
+    localizers = [n.strip() for n in args.compare.split(",") if n.strip()] if args.compare else [args.localizer]
+    unknown = [n for n in localizers if n not in available_localizers()]
+    if unknown or not localizers:
+        raise SimConfigError(f"--compare: unknown localizer(s) {unknown or args.compare!r}; available: "
+                             f"{', '.join(available_localizers())}")
+    params = _params(args.param)
+    loop = ClosedLoopConfig(bias_mps=args.drift_bias_mps, random_walk_mps_per_sqrt_s=args.drift_walk,
+                            seed=args.seed, corridor_m=args.corridor_m) if args.closed_loop else None
     with tempfile.TemporaryDirectory(prefix="navsvc-replay-") as tmp:
+        if args.synthetic:
+            fmt, sequence = "synthetic", _synthetic(args, Path(tmp) / "frames")
+        else:
+            if args.sequence is None:
+                raise SequenceError("give a SEQUENCE, or --synthetic with --map")
+            fmt = args.format or detect_format(args.sequence)
+            sequence = _open(fmt, args)
+        hfov = None if fmt in ("ul14", "synthetic") else args.hfov_deg  # part of these sequences' scale
         map_path = args.map
         if map_path is None:
             if not isinstance(sequence, Ul14Sequence):
@@ -92,9 +190,18 @@ def _replay(args: argparse.Namespace) -> int:
             map_path = sequence.build_mosaic(Path(args.report or tmp) / f"map_{sequence.place}.tif")
             if args.report:
                 print(f"map: {map_path}")
-        report = replay(sequence, map_path, localizer=args.localizer, hfov_deg=hfov)
-    print(report.summary_table())
-    if args.report:
-        path = report.write(Path(args.report))
-        print(f"report: {path}")
+        reports = []
+        for name in localizers:
+            report = replay(sequence, map_path, localizer=name, hfov_deg=hfov, autopilot=args.autopilot,
+                            autopilot_params=params, output=args.output, realtime=args.realtime,
+                            closed_loop=loop)
+            print(report.summary_table())
+            if args.report:
+                folder = Path(args.report) / name if args.compare else Path(args.report)
+                if not args.no_plots:
+                    report = dataclasses.replace(report, plots=write_plots(report, folder, map_path))
+                print(f"report: {report.write(folder)}")
+            reports.append(report)
+    if args.compare:
+        print(compare_table(reports))
     return 0

@@ -13,3 +13,7 @@ class SequenceError(SimError):
 
 class EmulatorError(SimError):
     """The autopilot emulator could not start or lost its peer."""
+
+
+class SimConfigError(SimError):
+    """A simulator option (synthetic flight, camera, closed loop, replay) is out of range."""

@@ -1,14 +1,27 @@
-"""Replay a sequence through the real daemon: frames through its camera interface, telemetry and GPS_INPUT over a
-real UDP socket to the autopilot emulator, fixes scored against ground truth.
+"""Replay a sequence through the real daemon: frames through its camera interface, telemetry and position messages
+over a real UDP socket to the autopilot emulator, fixes scored against ground truth.
 
-Timing: the replay runs as fast as the daemon localizes (each frame is pushed once the previous one is done). The
-emulated autopilot clock is ``BOOT_OFFSET_US`` + the sequence time, and frames are stamped on it, as a camera
-triggered by the autopilot would be. GNSS is available for the first frame only (the initial position), then lost.
+Timing: by default the replay runs as fast as the daemon localizes (each frame is pushed once the previous one is
+done). With ``realtime`` each frame is pushed no earlier than its sequence time after the start (wall clock), and
+still waits for the daemon, so a daemon slower than the sequence makes the replay fall behind rather than drop
+frames. The emulated autopilot clock is ``BOOT_OFFSET_US`` + the sequence time, and frames are stamped on it, as a
+camera triggered by the autopilot would be. GNSS is available for the first frame only (the initial position),
+then lost.
 
-Two counts per run: ``fixes`` = GPS_INPUT received with fix_type >= 3 (scored in ``error_m`` / ``within_m``, as
-before), and ``accepted_fixes`` = those the emulated autopilot accepted under its flight stack's rules
-(:mod:`sim.acceptance`), scored separately in ``accepted_error_m`` / ``accepted_within_m``; ``rejected`` counts every
-GPS_INPUT the autopilot refused, by reason.
+Output (``output``): the daemon sends ``gps_input``, ``hil_gps`` or ``odometry`` (``[outputs] enabled``), and the
+emulator's message for each frame is scored. Matching a frame to its message, once the daemon has finished the
+frame: GPS_INPUT by ``time_usec`` (the frame's autopilot time); ODOMETRY by ``time_usec`` = the daemon's
+autopilot-to-local mapping of the estimate's time (propagated ODOMETRY between frames has other stamps and is not
+scored); HIL_GPS (stamped with UTC, never propagated) by order: the daemon's n-th HIL_GPS is the emulator's n-th.
+:func:`output_params` sets the autopilot parameters that make the flavour listen to the chosen output (PX4
+``MAV_USEHILGPS = 1`` for HIL_GPS; ArduPilot ``VISO_TYPE = 1``, ``EK3_SRC1_POSXY = 6`` for ODOMETRY); the caller's
+``autopilot_params`` win over them.
+
+Two counts per run: ``fixes`` = frames whose message claims a fix (fix_type >= 3, ODOMETRY quality > 0), scored in
+``error_m`` / ``within_m`` / CEP..., and ``accepted_fixes`` = those the emulated autopilot accepted under its flight
+stack's rules (:mod:`sim.acceptance`), scored in ``accepted_error_m`` / ``accepted_within_m``; ``rejected`` counts
+the refused fixes by reason. The track state after each frame is read from the daemon (``estimator.state``) while
+it waits for the next frame, for ``lock_losses``. ``closed_loop``: see :mod:`sim.closed_loop`.
 """
 
 from __future__ import annotations
@@ -21,40 +34,94 @@ from pathlib import Path
 
 from maps import Mosaic
 from navsvc.camera import Frame, FrameFeed, read_image
-from navsvc.config import LinkConfig, LocalizerConfig, NavConfig
+from navsvc.config import LocalizerConfig, NavConfig
 from navsvc.daemon import NavDaemon
 from navsvc.errors import FrameError
-from navsvc.link import MavlinkConnection
+from navsvc.link import MavlinkConnection, wait_for
 from navsvc.localizers import create_localizer
 
-from .autopilot import AutopilotEmulator
-from .errors import SequenceError
-from .scoring import FrameResult, ReplayReport, geodesic_error_m, summarise
-from .sequence import Sequence
+from .autopilot import AutopilotEmulator, ReceivedPosition
+from .closed_loop import ClosedLoop, ClosedLoopConfig
+from .errors import SequenceError, SimConfigError
+from .scoring import FrameObservation, ReplayReport, score
+from .sequence import Sequence, SequenceItem
 
 log = logging.getLogger(__name__)
 
 BOOT_OFFSET_US = 10_000_000
+OUTPUTS = ("gps_input", "hil_gps", "odometry")
+AUTOPILOTS = ("ardupilot", "px4")
+MESSAGE_WAIT_S = 2.0
+
+
+def output_params(autopilot: str, output: str) -> dict[str, float]:
+    """Autopilot parameters under which ``autopilot`` uses ``output`` at all (the rest of its checks still apply)."""
+    if autopilot == "px4" and output == "hil_gps":
+        return {"MAV_USEHILGPS": 1}  # PX4 ignores HIL_GPS outside HIL mode unless MAV_USEHILGPS = 1
+    if autopilot == "ardupilot" and output == "odometry":
+        return {"VISO_TYPE": 1, "EK3_SRC1_POSXY": 6}  # AP_VisualOdom MAVLink backend, EKF3 XY from ExternalNav
+    return {}
+
+
+class _Matcher:
+    """Finds the emulator's message for the frame the daemon has just finished."""
+
+    def __init__(self, output: str, daemon: NavDaemon, emulator: AutopilotEmulator):
+        self.output, self.daemon, self.emulator = output, daemon, emulator
+
+    def find(self, t_boot_us: int, start: int) -> ReceivedPosition | None:
+        em, d = self.emulator, self.daemon
+        if self.output == "gps_input":
+            return em.wait_for_position(lambda p: p.msg_type == "GPS_INPUT" and p.time_usec == t_boot_us,
+                                        start, MESSAGE_WAIT_S)
+        if self.output == "odometry":
+            est = d.last_estimate
+            if est is None:
+                return None
+            t_local = d.autopilot_to_local_us(est.t_us)
+            return em.wait_for_position(lambda p: p.msg_type == "ODOMETRY" and p.time_usec == t_local,
+                                        start, MESSAGE_WAIT_S)
+        nth = d.publisher.sent.get("hil_gps", 0)
+        if nth < 1 or not wait_for(lambda: len(em.positions_of("HIL_GPS")) >= nth, MESSAGE_WAIT_S, poll_s=0.001):
+            return None
+        return em.positions_of("HIL_GPS")[nth - 1]
+
+
+def _observe(item: SequenceItem, t_push: float | None, state: str | None, msg: ReceivedPosition | None,
+             readable: bool = True) -> FrameObservation:
+    if msg is None:
+        return FrameObservation(item, readable, t_push, state)
+    v = msg.verdict
+    return FrameObservation(item, readable, t_push, state, msg.lat_deg, msg.lon_deg, msg.accuracy_m, msg.good,
+                            msg.rx_monotonic_s, v.accepted, None if v.accepted else v.text, v.reason)
 
 
 def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfov_deg: float | None = None,
            config: NavConfig | None = None, autopilot: str = "ardupilot",
-           autopilot_params: dict[str, float] | None = None) -> ReplayReport:
+           autopilot_params: dict[str, float] | None = None, output: str = "gps_input", realtime: bool = False,
+           closed_loop: ClosedLoopConfig | None = None) -> ReplayReport:
     """Run ``sequence`` over the map at ``map_path`` and score it; the emulator applies ``autopilot``'s acceptance
-    rules with ``autopilot_params`` over its defaults."""
+    rules with :func:`output_params` and then ``autopilot_params`` over its defaults."""
     hfov = hfov_deg if hfov_deg is not None else sequence.hfov_deg
     if hfov is None:
         raise SequenceError(f"{sequence.name}: camera field of view unknown: give --hfov-deg or a camera.json")
+    if output not in OUTPUTS:
+        raise SimConfigError(f"replay output must be one of {', '.join(OUTPUTS)}, got {output!r}")
+    if autopilot not in AUTOPILOTS:
+        raise SimConfigError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
+    params = {**output_params(autopilot, output), **dict(autopilot_params or {})}
     base = config or NavConfig()
+    items = list(sequence)
+    loop = ClosedLoop(closed_loop, items) if closed_loop is not None else None
     mosaic = Mosaic(map_path)
-    with mosaic, AutopilotEmulator("udpin:127.0.0.1:0", flavour=autopilot,
-                                                       params=autopilot_params) as emulator:
+    with mosaic, AutopilotEmulator("udpin:127.0.0.1:0", flavour=autopilot, params=params) as emulator:
         cfg = dataclasses.replace(
             base,
             link=dataclasses.replace(base.link, address=f"udpout:127.0.0.1:{emulator.port}"),
             localizer=LocalizerConfig(name=localizer, options=dict(base.localizer.options)
                                       if base.localizer.name == localizer else {}),
-            estimator=dataclasses.replace(base.estimator, hfov_deg=float(hfov)))
+            estimator=dataclasses.replace(base.estimator, hfov_deg=float(hfov)),
+            outputs=dataclasses.replace(base.outputs, enabled=[output]))
         loc = create_localizer(cfg.localizer.name, **cfg.localizer.options)
         feed = FrameFeed()
         link = MavlinkConnection.open(cfg.link.address, system_id=cfg.link.system_id,
@@ -64,49 +131,45 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
             worker = threading.Thread(target=daemon.run, name="navsvc-daemon", daemon=True)
             worker.start()
             emulator.wait_for_companion(timeout_s=5.0)
-            unreadable = 0
-            items = list(sequence)
+            matcher = _Matcher(output, daemon, emulator)
+            observations: list[FrameObservation] = []
             t_start = time.perf_counter()
             for item in items:
+                if realtime:
+                    lag_s = t_start + (item.t_us - items[0].t_us) / 1e6 - time.perf_counter()
+                    if lag_s > 0:
+                        time.sleep(lag_s)
                 t_boot_us = BOOT_OFFSET_US + item.t_us
-                gnss = (item.truth_lat_deg, item.truth_lon_deg) if item.index == 0 else None
-                emulator.send_state(t_boot_us, item.yaw_deg, item.alt_agl_m, item.alt_msl_m, gnss)
+                gnss = (item.truth_lat_deg, item.truth_lon_deg) if item.index == items[0].index else None
+                nav = loop.advance(item) if loop is not None else None
+                emulator.send_state(t_boot_us, item.yaw_deg, item.alt_agl_m, item.alt_msl_m, gnss,
+                                    roll_deg=item.roll_deg, pitch_deg=item.pitch_deg, position_latlon=nav)
                 try:
                     image = read_image(item.image_path)
                 except FrameError as exc:
-                    unreadable += 1
                     log.error("%s", exc)
+                    # never pushed: the daemon's state is still the one after the previous frame
+                    observations.append(_observe(item, None, str(daemon.estimator.state), None, readable=False))
+                    if loop is not None:
+                        loop.record()
                     continue
-                feed.push(Frame(image, t_boot_us, clock="autopilot", name=item.image_path.name), wait=True)
+                sent_before = daemon.stats.fixes_sent
+                start = emulator.position_count()
+                t_push = time.monotonic()
+                done = feed.push(Frame(image, t_boot_us, clock="autopilot", name=item.image_path.name), wait=True)
+                state = str(daemon.estimator.state) if done else None
+                msg = matcher.find(t_boot_us, start) if daemon.stats.fixes_sent > sent_before else None
+                obs = _observe(item, t_push, state, msg)
+                observations.append(obs)
+                if loop is not None:
+                    if obs.good and obs.accepted and obs.fix_lat_deg is not None:
+                        loop.correct(obs.fix_lat_deg, obs.fix_lon_deg, obs.sigma_m)
+                    loop.record()
             feed.close()
             worker.join(timeout=60.0)
             wall_s = time.perf_counter() - t_start
-            emulator.wait_for_gps_inputs(daemon.stats.fixes_sent, timeout_s=2.0)
-            emulator.wait_for_verdicts(len(emulator.gps_inputs), timeout_s=2.0)
-        received = {g.time_usec: g for g in emulator.gps_inputs if g.fix_type >= 3}
-        verdicts = {v.time_usec: v for v in emulator.verdicts if v.msg_type == "GPS_INPUT"}
-        rejected = emulator.rejected(("GPS_INPUT",))
-    results, errors, accepted_errors = [], [], []
-    for item in items:
-        g = received.get(BOOT_OFFSET_US + item.t_us)
-        if g is None:
-            results.append(FrameResult(item.index, item.image_path.name, False, None))
-            continue
-        err = geodesic_error_m(g.lat_deg, g.lon_deg, item.truth_lat_deg, item.truth_lon_deg)
-        errors.append(err)
-        v = verdicts.get(g.time_usec)
-        accepted = bool(v is not None and v.accepted)
-        if accepted:
-            accepted_errors.append(err)
-        results.append(FrameResult(item.index, item.image_path.name, True, err, g.lat_deg, g.lon_deg,
-                                   g.horiz_accuracy_m, accepted=accepted,
-                                   reject_reason=None if v is None or v.accepted else v.text))
-    stats, within = summarise(errors, len(items))
-    acc_stats, acc_within = summarise(accepted_errors, len(items))
-    processed = len(items) - unreadable
-    return ReplayReport(sequence=sequence.name, map=str(map_path), localizer=localizer, frames=len(items),
-                        fixes=len(received), unreadable_frames=unreadable, daemon_errors=daemon.stats.errors,
-                        fps=processed / wall_s if wall_s > 0 else 0.0, wall_s=wall_s, error_m=stats,
-                        within_m=within, autopilot=autopilot, accepted_fixes=len(accepted_errors),
-                        rejected=dict(sorted(rejected.items(), key=lambda kv: (-kv[1], kv[0]))),
-                        accepted_error_m=acc_stats, accepted_within_m=acc_within, per_frame=results)
+    processed = sum(1 for o in observations if o.readable)
+    return score(observations, sequence=sequence.name, map=str(map_path), localizer=localizer,
+                 daemon_errors=daemon.stats.errors, fps=processed / wall_s if wall_s > 0 else 0.0, wall_s=wall_s,
+                 autopilot=autopilot, output=output, autopilot_params=params, realtime=realtime,
+                 closed_loop=loop.summary() if loop is not None else None)

@@ -1,7 +1,9 @@
 """Score received fixes against ground truth and write the replay report.
 
 Distances are WGS84 geodesic (pyproj ``Geod``). ``within_m`` fractions are of *all* frames: a frame without a fix
-counts as a miss, so a localizer cannot look better by refusing hard frames.
+counts as a miss, so a localizer cannot look better by refusing hard frames. The metric definitions (CEP,
+time to first fix, lock losses, sigma calibration, latency, RDS) are in :mod:`sim.metrics`; each one can be
+recomputed from ``per_frame``.
 """
 
 from __future__ import annotations
@@ -9,16 +11,23 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Sequence
 
-import numpy as np
 from pyproj import Geod
 
+from . import metrics as m
+from .metrics import WITHIN_M
+from .sequence import SequenceItem
+
 _GEOD = Geod(ellps="WGS84")
-WITHIN_M = (3, 5, 10, 20)
 
 
 @dataclass(frozen=True)
 class FrameResult:
+    """One frame's outcome. ``t_s``: sequence time; ``truth_*``: WGS84 ground truth; ``state``: the daemon's track
+    state after the frame (``None`` when unknown); ``latency_ms``: frame push -> message receipt (wall clock);
+    ``rds``: RDS against the frame's label window (``None`` without one)."""
+
     index: int
     name: str
     fixed: bool
@@ -28,6 +37,33 @@ class FrameResult:
     sigma_m: float | None = None
     accepted: bool | None = None  # by the emulated autopilot (None: no fix)
     reject_reason: str | None = None  # its reason text when it refused the fix
+    t_s: float = 0.0
+    truth_lat_deg: float | None = None
+    truth_lon_deg: float | None = None
+    state: str | None = None
+    latency_ms: float | None = None
+    rds: float | None = None
+
+
+@dataclass(frozen=True)
+class FrameObservation:
+    """What the replay saw for one frame: whether it was readable, when it was pushed (``time.monotonic``), the
+    daemon's track state afterwards, and the position message received for it (``None``: none), with its
+    receipt time, reported 1-sigma (DRMS, m), fix quality (``good``: a 3D fix / healthy quality) and the
+    emulated autopilot's verdict."""
+
+    item: SequenceItem
+    readable: bool = True
+    push_monotonic_s: float | None = None
+    state: str | None = None
+    fix_lat_deg: float | None = None
+    fix_lon_deg: float | None = None
+    sigma_m: float | None = None
+    good: bool = False
+    rx_monotonic_s: float | None = None
+    accepted: bool | None = None
+    reject_reason: str | None = None  # the verdict's text, e.g. "hacc 7.2 m > 5.0 m"
+    reject_code: str | None = None  # its short code, e.g. "hacc"
 
 
 @dataclass
@@ -45,9 +81,22 @@ class ReplayReport:
     within_m: dict[str, float]
     autopilot: str = "ardupilot"
     accepted_fixes: int = 0  # fixes the emulated autopilot accepted under its rules (sim.acceptance)
-    rejected: dict[str, int] = field(default_factory=dict)  # GPS_INPUT refused by the autopilot, by reason code
+    rejected: dict[str, int] = field(default_factory=dict)  # scored fixes refused by the autopilot, by reason code
     accepted_error_m: dict[str, float | None] = field(default_factory=dict)  # error_m over accepted fixes only
     accepted_within_m: dict[str, float] = field(default_factory=dict)  # within_m counting accepted fixes only
+    output: str = "gps_input"  # the position message scored (GPS_INPUT, HIL_GPS or ODOMETRY)
+    autopilot_params: dict[str, float] = field(default_factory=dict)  # parameters set over the flavour's defaults
+    realtime: bool = False
+    cep50_m: float | None = None
+    cep95_m: float | None = None
+    time_to_first_fix_s: float | None = None
+    lock_losses: int = 0
+    lock_loss_source: str = "fix_gaps"
+    sigma_calibration: dict = field(default_factory=dict)
+    latency_ms: dict = field(default_factory=dict)
+    rds_mean: float | None = None
+    closed_loop: dict | None = None
+    plots: dict = field(default_factory=dict)
     per_frame: list[FrameResult] = field(default_factory=list)
 
     def to_json(self) -> dict:
@@ -63,22 +112,42 @@ class ReplayReport:
     def summary_table(self) -> str:
         e = self.error_m
 
-        def fmt(v: float | None) -> str:
-            return "-" if v is None else f"{v:.1f}"
+        def fmt(v: float | None, unit: str = "") -> str:
+            return "-" if v is None else f"{v:.1f}{unit}"
 
+        cal = self.sigma_calibration.get("within_sigma", {})
         rows = [
             ("sequence", self.sequence), ("localizer", self.localizer),
-            ("frames", str(self.frames)), ("fixes (GPS_INPUT received)", str(self.fixes)),
+            ("frames", str(self.frames)), (f"fixes ({self.output.upper()} received)", str(self.fixes)),
             ("unreadable frames", str(self.unreadable_frames)),
             ("error m: mean / median / p95 / max",
              f"{fmt(e['mean'])} / {fmt(e['median'])} / {fmt(e['p95'])} / {fmt(e['max'])}"),
             ("within 3 / 5 / 10 / 20 m (of frames)",
-             " / ".join(f"{100 * self.within_m[str(k)]:.0f}%" for k in WITHIN_M)),
+             " / ".join(f"{100 * self.within_m[str(k)]:.0f}%" for k in WITHIN_M[:4])),
+            ("within 30 / 40 / 50 m (of frames)",
+             " / ".join(f"{100 * self.within_m[str(k)]:.0f}%" for k in WITHIN_M[4:])),
+            ("CEP50 / CEP95 m", f"{fmt(self.cep50_m)} / {fmt(self.cep95_m)}"),
+            ("time to first fix s", fmt(self.time_to_first_fix_s)),
+            (f"lock losses ({self.lock_loss_source})", str(self.lock_losses)),
+            ("errors within 1 / 2 / 3 sigma",
+             " / ".join("-" if cal.get(str(k)) is None else f"{100 * cal[str(k)]:.0f}%" for k in (1, 2, 3))),
+            ("latency ms p50 / p95", f"{fmt(self.latency_ms.get('p50'))} / {fmt(self.latency_ms.get('p95'))}"),
             (f"accepted by autopilot ({self.autopilot} rules)",
              f"{self.accepted_fixes} of {self.fixes} fixes; rejected: "
              + (", ".join(f"{k} {n}" for k, n in self.rejected.items()) or "none")),
             ("frames per second", f"{self.fps:.2f}"),
         ]
+        if self.rds_mean is not None:
+            rows.insert(9, ("RDS mean (x100)", f"{100 * self.rds_mean:.1f}"))
+        if self.closed_loop:
+            c = self.closed_loop
+
+            def drift(name: str) -> str:
+                d = c[name]
+                return f"{d['max_drift_m']:.1f} ({'inside' if d['within_corridor'] else 'OUT'})"
+
+            rows.append((f"closed loop: max drift m (corridor {c['corridor_m']:g} m)",
+                         f"navsvc {drift('navsvc')}, dead reckoning {drift('dead_reckoning')}"))
         width = max(len(k) for k, _ in rows)
         return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
@@ -90,11 +159,52 @@ def geodesic_error_m(lat1: float, lon1: float, lat2: float, lon2: float) -> floa
 
 def summarise(errors_m: list[float], frames: int) -> tuple[dict[str, float | None], dict[str, float]]:
     """Error statistics over fixes, and within-K fractions over all ``frames``."""
-    e = np.asarray(errors_m, dtype=float)
-    if e.size:
-        stats = {"mean": float(e.mean()), "median": float(np.median(e)), "p95": float(np.percentile(e, 95)),
-                 "max": float(e.max())}
-    else:
-        stats = {"mean": None, "median": None, "p95": None, "max": None}
-    within = {str(k): (float((e < k).sum()) / frames if frames else 0.0) for k in WITHIN_M}
-    return stats, within
+    return m.error_stats(errors_m), m.within_fractions(errors_m, frames)
+
+
+def frame_result(obs: FrameObservation) -> FrameResult:
+    """Score one observation against its item's ground truth."""
+    it = obs.item
+    base = dict(t_s=it.t_us / 1e6, truth_lat_deg=it.truth_lat_deg, truth_lon_deg=it.truth_lon_deg, state=obs.state)
+    lw = it.label_window
+    if not obs.good or obs.fix_lat_deg is None or obs.fix_lon_deg is None:
+        rds = None if lw is None else 0.0
+        return FrameResult(it.index, it.image_path.name, False, None, rds=rds, **base)
+    err = geodesic_error_m(obs.fix_lat_deg, obs.fix_lon_deg, it.truth_lat_deg, it.truth_lon_deg)
+    latency = None
+    if obs.rx_monotonic_s is not None and obs.push_monotonic_s is not None:
+        latency = 1000.0 * (obs.rx_monotonic_s - obs.push_monotonic_s)
+    rds = None if lw is None else m.rds_score(lw.to_fraction(obs.fix_lat_deg, obs.fix_lon_deg),
+                                              lw.to_fraction(it.truth_lat_deg, it.truth_lon_deg))
+    return FrameResult(it.index, it.image_path.name, True, err, obs.fix_lat_deg, obs.fix_lon_deg, obs.sigma_m,
+                       accepted=bool(obs.accepted), reject_reason=None if obs.accepted else obs.reject_reason,
+                       latency_ms=latency, rds=rds, **base)
+
+
+def score(observations: Sequence[FrameObservation], **report_fields) -> ReplayReport:
+    """The report for a run: per-frame results plus every metric of :mod:`sim.metrics`. ``report_fields``: the
+    run's identity and counters (sequence, map, localizer, daemon_errors, fps, wall_s, autopilot, output,
+    rejected, ...)."""
+    results = [frame_result(o) for o in observations]
+    n = len(results)
+    fixed = [r for r in results if r.fixed]
+    errors = [r.error_m for r in fixed]
+    accepted = [r.error_m for r in fixed if r.accepted]
+    rejected: dict[str, int] = {}
+    for o, r in zip(observations, results):
+        if r.fixed and not r.accepted:
+            rejected[o.reject_code or "?"] = rejected.get(o.reject_code or "?", 0) + 1
+    states = [r.state for r in results]
+    losses, source = m.lock_losses(states, [r.fixed for r in results])
+    return ReplayReport(
+        frames=n, fixes=len(fixed), unreadable_frames=sum(1 for o in observations if not o.readable),
+        error_m=m.error_stats(errors), within_m=m.within_fractions(errors, n),
+        accepted_fixes=len(accepted), rejected=dict(sorted(rejected.items(), key=lambda kv: (-kv[1], kv[0]))),
+        accepted_error_m=m.error_stats(accepted),
+        accepted_within_m=m.within_fractions(accepted, n),
+        cep50_m=m.cep_m(errors, 50), cep95_m=m.cep_m(errors, 95),
+        time_to_first_fix_s=m.time_to_first_fix_s([r.t_s for r in results], [r.fixed for r in results]),
+        lock_losses=losses, lock_loss_source=source,
+        sigma_calibration=m.sigma_calibration(errors, [r.sigma_m for r in fixed]),
+        latency_ms=m.latency_ms([r.latency_ms for r in fixed]),
+        rds_mean=m.rds_mean([r.rds for r in results]), per_frame=results, **report_fields)

@@ -30,8 +30,30 @@ REQUIRED_COLUMNS = ("file", "time", "center_lat", "center_lon", "image_up_azimut
 
 
 @dataclass(frozen=True)
+class LabelWindow:
+    """A labelled reference window of a frame (UL14's satellite crop): its WGS84 corners, ``tl`` = the corner of
+    pixel (0, 0), ``br`` = the corner of pixel (H, W), with UL14's linear pixel <-> degree relation
+    (``lon = tl_lon + (br_lon - tl_lon) * col / W``, ``lat = tl_lat - (tl_lat - br_lat) * row / H``). RDS needs only
+    positions as fractions of the window's height and width, so the window's size in pixels is not stored."""
+
+    tl_lat_deg: float
+    tl_lon_deg: float
+    br_lat_deg: float
+    br_lon_deg: float
+
+    def to_fraction(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """WGS84 (lat, lon) -> (row / H, col / W) in this window."""
+        return ((self.tl_lat_deg - lat_deg) / (self.tl_lat_deg - self.br_lat_deg),
+                (lon_deg - self.tl_lon_deg) / (self.br_lon_deg - self.tl_lon_deg))
+
+
+@dataclass(frozen=True)
 class SequenceItem:
-    """One frame of a sequence. ``t_us`` counts from the sequence start; yaw is degrees clockwise from north."""
+    """One frame of a sequence. ``t_us`` counts from the sequence start; yaw is degrees clockwise from north.
+
+    ``roll_deg`` / ``pitch_deg``: the vehicle attitude streamed in ATTITUDE (degrees, right wing down / nose up
+    positive; 0 where the sequence does not record it). ``label_window``: a labelled reference window for RDS, when
+    the sequence has one (UL14), else ``None``."""
 
     index: int
     t_us: int
@@ -41,6 +63,9 @@ class SequenceItem:
     yaw_deg: float
     alt_agl_m: float
     alt_msl_m: float | None
+    roll_deg: float = 0.0
+    pitch_deg: float = 0.0
+    label_window: LabelWindow | None = None
 
 
 class Sequence(abc.ABC):

@@ -31,6 +31,9 @@ What each :class:`SequenceItem` carries, and why:
   original UL14) the height is ``alt_agl_m`` if given, else ``HeightDir`` in metres, and ``hfov_deg`` must be given
   (the UAV images' field of view is not recorded): give it to this class, not to :func:`sim.replay.replay`.
 - ``alt_msl_m`` = None (not recorded).
+- ``label_window``: the corners (``tl_N/tl_E``, ``br_N/br_E``) of the folder's first satellite crop in natural name
+  order (``0.jpg`` before ``1.jpg``), so the replay report can give RDS against that crop; ``None`` when
+  ``GPS_info.json`` lists no crop with all four corners.
 
 The original UL14 train layout (``train/<Place>_<idx>/UAV/0.JPG`` + ``Satellite/0.tif``, no ``GPS_info.json``) has
 no coordinates and no flight order, so it cannot be a replay sequence and is not read here.
@@ -54,7 +57,7 @@ from typing import Iterator
 from maps.build import build_from_ul14
 
 from .errors import SequenceError
-from .sequence import Sequence, SequenceItem
+from .sequence import LabelWindow, Sequence, SequenceItem
 
 log = logging.getLogger(__name__)
 
@@ -154,6 +157,7 @@ class Ul14Frame:
     lat_deg: float
     lon_deg: float
     footprint_m: float | None
+    label_window: LabelWindow | None = None
 
 
 def _number(value, path: Path, key: str) -> float:
@@ -173,7 +177,8 @@ def read_ul14_frame(folder: Path) -> Ul14Frame:
         raise SequenceError(f"{folder / 'UAV'}: no UAV image (looked for {', '.join(UAV_NAMES[:2])})")
     gps_path = folder / "GPS_info.json"
     try:
-        uav = json.loads(gps_path.read_text(encoding="utf-8"))["UAV"]
+        doc = json.loads(gps_path.read_text(encoding="utf-8"))
+        uav = doc["UAV"]
         lon_raw, lat_raw = uav["E"], uav["N"]
     except FileNotFoundError:
         raise SequenceError(f"{gps_path}: missing") from None
@@ -187,7 +192,24 @@ def read_ul14_frame(folder: Path) -> Ul14Frame:
         foot = _number(foot, gps_path, "UAV.footprint_m")
         if foot <= 0:
             raise SequenceError(f"{gps_path}: UAV.footprint_m must be > 0 m, got {foot!r}")
-    return Ul14Frame(folder, _split_name(folder.name)[2], uav_path, lat, lon, foot)
+    sats = doc.get("Satellite") if isinstance(doc, dict) else None
+    return Ul14Frame(folder, _split_name(folder.name)[2], uav_path, lat, lon, foot, _label_window(sats, gps_path))
+
+
+def _label_window(sats, path: Path) -> LabelWindow | None:
+    """The first satellite crop (natural name order) with all four corners, as a :class:`LabelWindow`."""
+    if not isinstance(sats, dict):
+        return None
+    for name in sorted(sats, key=_natural_key):
+        entry = sats[name]
+        if isinstance(entry, dict) and all(k in entry for k in ("tl_N", "tl_E", "br_N", "br_E")):
+            tl_n, tl_e, br_n, br_e = (_number(entry[k], path, f"Satellite.{name}.{k}")
+                                      for k in ("tl_N", "tl_E", "br_N", "br_E"))
+            if tl_n == br_n or tl_e == br_e:
+                raise SequenceError(f"{path}: Satellite.{name} has an empty extent: tl=({tl_n}, {tl_e}), "
+                                    f"br=({br_n}, {br_e})")
+            return LabelWindow(tl_n, tl_e, br_n, br_e)
+    return None
 
 
 def _height_m(height: str) -> float | None:
@@ -223,7 +245,8 @@ class Ul14Sequence(Sequence):
         self.hfov_deg, alts = self._camera(hfov_deg, alt_agl_m)
         step_us = int(round(self.frame_interval_s * 1e6))
         self._items = [SequenceItem(index=i, t_us=i * step_us, image_path=f.uav_path, truth_lat_deg=f.lat_deg,
-                                    truth_lon_deg=f.lon_deg, yaw_deg=0.0, alt_agl_m=alt, alt_msl_m=None)
+                                    truth_lon_deg=f.lon_deg, yaw_deg=0.0, alt_agl_m=alt, alt_msl_m=None,
+                                    label_window=f.label_window)
                        for i, (f, alt) in enumerate(zip(self.frames, alts))]
         log.info("UL14 %s: %d frames, hfov %s deg", self.name, len(self._items), self.hfov_deg)
 

@@ -48,16 +48,17 @@ def textured_map(tmp_path: Path) -> Path:
     return write_geotiff(tmp_path / "map.tif", texture(400, 400), ORIGIN_E, ORIGIN_N, 0.5, UTM17_EPSG)
 
 
-def copy_seneca_subset(folder: Path, n_frames: int, corrupt_index: int | None = None) -> Path:
-    """The first ``n_frames`` of the embedded Seneca flight as a sequence folder (flight.csv, photos/,
-    camera.json); the photo at ``corrupt_index`` is replaced by a truncated JPEG."""
+def copy_seneca_subset(folder: Path, n_frames: int, corrupt_index: int | None = None, start: int = 0) -> Path:
+    """``n_frames`` of the embedded Seneca flight from frame ``start`` on (default: the first) as a sequence folder
+    (flight.csv, photos/, camera.json); the photo at ``corrupt_index`` (of the subset) is replaced by a truncated
+    JPEG."""
     import csv
     import shutil
 
     (folder / "photos").mkdir(parents=True)
     with open(SENECA / "flight.csv", newline="") as fh:
         reader = csv.DictReader(fh)
-        rows = list(reader)[:n_frames]
+        rows = list(reader)[start:start + n_frames]
         header = reader.fieldnames
     with open(folder / "flight.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=header)

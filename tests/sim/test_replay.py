@@ -39,7 +39,7 @@ def test_cli_replay_writes_report(short_flight, tmp_path, capsys):
     for key in ("frames", "fixes", "error_m", "within_m", "fps", "localizer"):
         assert key in data
     assert set(data["error_m"]) >= {"mean", "median", "p95", "max"}
-    assert set(data["within_m"]) == {"3", "5", "10", "20"}
+    assert set(data["within_m"]) == {"3", "5", "10", "20", "30", "40", "50"}
     assert data["localizer"] == "ncc" and data["frames"] == N_FRAMES
     printed = capsys.readouterr().out
     assert "within 3 / 5 / 10 / 20 m" in printed and "report.json" in printed

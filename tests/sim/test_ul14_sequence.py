@@ -135,6 +135,18 @@ def test_replay_over_the_place_mosaic_matches_a_recomputation(ul14_root, tmp_pat
     for k in ("3", "5", "10", "20"):
         assert data["within_m"][k] == pytest.approx(sum(e < float(k) for e in errors) / N_LOW, abs=1e-12)
     assert data["error_m"]["median"] < 3.0  # rendered from the same pixels the mosaic was cut from
+    # RDS (k = 10) against each frame's first satellite crop "0.jpg", recomputed from GPS_info.json's corners
+    scores = []
+    for it, r in zip(seq, data["per_frame"]):
+        c = json.loads((it.image_path.parents[1] / "GPS_info.json").read_text())["Satellite"]["0.jpg"]
+        if not r["fixed"]:
+            scores.append(0.0)
+            continue
+        dx = (r["fix_lon_deg"] - it.truth_lon_deg) / (c["br_E"] - c["tl_E"])
+        dy = (r["fix_lat_deg"] - it.truth_lat_deg) / (c["br_N"] - c["tl_N"])
+        scores.append(math.exp(-10.0 * math.sqrt((dx * dx + dy * dy) / 2.0)))
+        assert r["rds"] == pytest.approx(scores[-1], abs=1e-9)
+    assert data["rds_mean"] == pytest.approx(statistics.mean(scores), abs=1e-9) and data["rds_mean"] > 0.5
 
 
 def test_cli_builds_the_mosaic_when_no_map_is_given(ul14_root, tmp_path, capsys):
