@@ -27,7 +27,7 @@ KNOWN_OUTPUTS = ("gps_input", "odometry", "vision_position_estimate", "hil_gps",
 #: ``report_scale`` multiplies the reported 1-sigma (covariance by its square) so that it matches the measured RMS
 #: error, wrong matches included. Both fitted on the embedded Seneca replay (README, "Calibration")
 DEFAULT_SIGMA_SCALE = {"ncc": 1.6, "sift": 1.0, "osfpi": 1.0}
-DEFAULT_REPORT_SCALE = {"ncc": 2.0, "sift": 1.0, "osfpi": 1.0}
+DEFAULT_REPORT_SCALE = {"ncc": 1.5, "sift": 1.0, "osfpi": 1.0}
 
 
 @dataclass(frozen=True)
@@ -65,12 +65,20 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class LinkConfig:
-    """``address``: a pymavlink-style connection string. ``system_id`` 0 = adopt the autopilot's."""
+    """``address``: a pymavlink-style connection string. ``system_id`` 0 = adopt the autopilot's.
+
+    MAVLink 2 signing (:mod:`navsvc.link.signing`): ``signing_key_path`` names the file holding the 32-byte secret
+    key (raw, hex, base64 or a MAVProxy passphrase; refused when other users can read it), empty = no signing.
+    With a key every message sent is signed and signed messages received are verified; ``require_signing`` (needs
+    a key) also drops unsigned or badly signed incoming messages (counted as ``signature_rejects``), except the
+    radio's RADIO_STATUS / RADIO, as ArduPilot does."""
 
     address: str = "udpout:127.0.0.1:14550"
     system_id: int = 0
     component_id: int = 191
     heartbeat_hz: float = 1.0
+    signing_key_path: str = ""
+    require_signing: bool = False
 
 
 @dataclass(frozen=True)
@@ -93,6 +101,7 @@ class EstimatorConfig:
     accept_confidence: float = 0.2
     reacquire_confidence: float = 0.4
     confirm_speed_mps: float = 0.0
+    false_match_prob: float = 0.02
     min_valid_fraction: float = 0.3
     max_speed_mps: float = 25.0
     accel_psd: float = 5.0
@@ -188,10 +197,13 @@ _RULES: dict[tuple[str, str], tuple[Callable[[Any], bool], str]] = {
     ("link", "system_id"): (lambda v: 0 <= v <= 255, "in [0, 255]"),
     ("link", "component_id"): (lambda v: 1 <= v <= 255, "in [1, 255]"),
     ("link", "heartbeat_hz"): (_nonneg, ">= 0"),
+    ("link", "signing_key_path"): (lambda v: v == v.strip() and "\0" not in v,
+                                   "a file path without surrounding spaces (or empty: no signing)"),
     ("estimator", "search_side_m"): (_pos, "> 0"), ("estimator", "max_search_side_m"): (_pos, "> 0"),
     ("estimator", "n_sigma_window"): (_pos, "> 0"),
     ("estimator", "accept_confidence"): (_unit, "in [0, 1]"), ("estimator", "reacquire_confidence"): (_unit, "in [0, 1]"),
     ("estimator", "confirm_speed_mps"): (_nonneg, ">= 0"),
+    ("estimator", "false_match_prob"): (lambda v: 0.0 <= v < 1.0, "in [0, 1)"),
     ("estimator", "min_valid_fraction"): (_unit, "in [0, 1]"), ("estimator", "max_speed_mps"): (_pos, "> 0"),
     ("estimator", "accel_psd"): (_pos, "> 0"), ("estimator", "gate_d2"): (_pos, "> 0"),
     ("estimator", "init_lat_deg"): (lambda v: isinstance(v, (int, float)) and -90 <= v <= 90, "a number in [-90, 90]"),
@@ -270,6 +282,9 @@ def _cross_checks(cfg: NavConfig, where: str) -> None:
     if (e.init_lat_deg is None) != (e.init_lon_deg is None):
         raise ConfigError(f"{where} [estimator]: init_lat_deg and init_lon_deg go together, got "
                           f"{e.init_lat_deg!r} and {e.init_lon_deg!r}")
+    if cfg.link.require_signing and not cfg.link.signing_key_path:
+        raise ConfigError(f"{where} [link]: require_signing = true needs signing_key_path (the 32-byte key file), "
+                          f"got {cfg.link.signing_key_path!r}")
     if not isinstance(cfg.localizer.options, dict):
         raise ConfigError(f"{where} [localizer]: options must be a table, got {cfg.localizer.options!r}")
 

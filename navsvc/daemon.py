@@ -10,6 +10,14 @@ frames are never queued (sources hand over their newest frame, see :class:`navsv
 Between image fixes a propagation thread sends filter predictions at ``[outputs] propagate_hz`` for the
 local-position outputs (ODOMETRY / VISION_POSITION_ESTIMATE), with the covariance growing over time.
 
+Time order: those predictions are stamped with the time they are sent, and an image fix is ready only after its
+frame has been localized, so a fix stamped with its capture time would follow predictions with later stamps and
+the autopilot would see time go backwards. For the local-position outputs an image fix is therefore sent as the
+filter state after the fix propagated to the current autopilot time (never earlier than the capture time); its
+``time_usec`` is the time of sending, and :class:`~navsvc.publish.Publisher` keeps the stream strictly increasing
+(a prediction that lost the race to a fix is dropped, ``late_predictions``). GPS_INPUT, HIL_GPS, NAMED_VALUE_FLOAT
+and the track log keep the image fix at its capture time (a GNSS receiver reports the time of its measurement).
+
 Hostile or broken input is dropped and counted, never trusted: a frame that is not an 8-bit image
 (``bad_frames``; grey frames are expanded to RGB), telemetry with a non-finite attitude or a height above ground
 that is not positive (``bad_telemetry``), and, once the autopilot's HEARTBEAT has been heard, telemetry from any
@@ -35,7 +43,7 @@ from .errors import FrameError, NavsvcError
 from .estimator import Estimate, Estimator
 from .link import MavlinkConnection, wait_for
 from .localizers import Localizer
-from .publish import OutputContext, Publisher
+from .publish import LOCAL_OUTPUTS, OutputContext, Publisher
 from .telemetry import GnssFix, Telemetry, TelemetryBuffer, local_monotonic_us
 from .tracking import TrackState
 from .tracklog import TrackLog
@@ -55,7 +63,8 @@ class DaemonStats:
     ``jumps``: re-acquisitions; ``propagated``: filter predictions published between fixes; ``bad_frames``: frames
     refused as unusable images (also counted in ``errors``); ``bad_telemetry``: frames skipped because the attitude
     was not finite or the height above ground not positive; ``foreign_telemetry``: telemetry messages ignored
-    because another system than the autopilot sent them; ``clock_resets``: autopilot clock restarts followed."""
+    because another system than the autopilot sent them; ``clock_resets``: autopilot clock restarts followed;
+    ``late_predictions``: predictions not sent because an image fix with a later stamp had already gone out."""
 
     frames: int = 0
     fixes_sent: int = 0
@@ -72,6 +81,7 @@ class DaemonStats:
     bad_telemetry: int = 0
     foreign_telemetry: int = 0
     clock_resets: int = 0
+    late_predictions: int = 0
 
 
 class NavDaemon:
@@ -233,7 +243,7 @@ class NavDaemon:
                 self.stats.gated += outcome == "gated"
             return None
         self.stats.jumps += outcome == "jump"
-        self.publisher.publish(estimate)
+        self.publisher.publish(estimate, local_estimate=self._local_estimate(estimate))
         if self.tracklog is not None:
             self.tracklog.write(estimate)
         self.stats.fixes_sent += 1
@@ -252,6 +262,20 @@ class NavDaemon:
                 TrackState.LOST: "navsvc: position lost", TrackState.INIT: "navsvc: initialising"}[new]
         self.publisher.status(text, warning=new in (TrackState.DEGRADED, TrackState.LOST))
 
+    def _local_estimate(self, fix: Estimate) -> Estimate | None:
+        """The filter state after ``fix`` at the current autopilot time (not before the capture time), for the
+        local-position outputs; ``None`` (send the fix itself) when none are enabled or the filter has none."""
+        if not any(n in LOCAL_OUTPUTS for n in self.publisher.enabled):
+            return None
+        now_us = self.telemetry.local_to_autopilot_us(local_monotonic_us())
+        t_us = fix.t_us if now_us is None else max(fix.t_us, int(now_us))
+        if t_us == fix.t_us:
+            return None
+        est = self.estimator.predict_estimate(t_us, self.telemetry.latest())
+        if est is None:
+            return None
+        return dataclasses.replace(est, confidence=fix.confidence, state=fix.state, reset_counter=fix.reset_counter)
+
     # -- propagation between fixes ---------------------------------------------------------------------------------
     def _propagate_loop(self) -> None:
         period = 1.0 / self.config.outputs.propagate_hz
@@ -261,9 +285,11 @@ class NavDaemon:
                 continue  # no clock yet, or the autopilot rebooted and the frame loop has not followed yet
             try:
                 est = self.estimator.predict_estimate(t_us, self.telemetry.latest())
-                if est is not None and (self.last_estimate is None or est.t_us > self.last_estimate.t_us):
-                    self.publisher.publish(est)
-                    self.stats.propagated += 1
+                if est is not None:
+                    if self.publisher.publish(est):
+                        self.stats.propagated += 1
+                    else:
+                        self.stats.late_predictions += 1
             except (NavsvcError, MapError) as exc:
                 log.error("propagation at t=%d us: %s", t_us, exc)
             except Exception as exc:  # noqa: BLE001 - the propagation thread must outlive any one failure

@@ -102,6 +102,7 @@ class Estimator:
         self.last_confidence = 0.0
         self.last_fix_enu: tuple[float, float, float] | None = None  # the best fix of the last frame (diagnostics)
         self._candidate: tuple[int, float, float, float] | None = None  # a jump waiting for confirmation
+        self._false_cov = np.zeros((2, 2))  # the reported covariance's false-match term (m^2), see _false_match_cov
         self.side_lo_m, self.side_hi_m = self._side_limits()
 
     def _side_limits(self) -> tuple[float, float]:
@@ -132,6 +133,7 @@ class Estimator:
         self.filter.reset(t_us, float(east), float(north), np.eye(2) * s * s / 2.0,
                           vel_var=self.config.init_vel_sigma_mps ** 2)
         self.track.restart()
+        self._false_cov = np.zeros((2, 2))
         log.info("estimator initialised at lat=%.7f lon=%.7f (1-sigma %.0f m)", lat_deg, lon_deg, s)
 
     def shift_clock(self, delta_us: int) -> None:
@@ -213,6 +215,7 @@ class Estimator:
         self._candidate = None
         self.last_outcome = "jump" if jump else "accepted"
         self.last_confidence = fix.confidence
+        self._false_cov = np.zeros((2, 2)) if jump else self._false_match_cov(prior, R, windows[0].side_m, footprint)
         return self._estimate(self.filter.state, fix.confidence, telemetry, propagated=False)
 
     def _confirmed(self, t_us: int, fe: float, fn: float, sigma_m: float) -> bool:
@@ -229,6 +232,27 @@ class Estimator:
         if ok:
             self._candidate = None
         return ok
+
+    def _false_match_cov(self, prior: FilterState, R: np.ndarray, side_m: float, footprint_m: float) -> np.ndarray:
+        """The false-match term of the reported covariance after a gated update (m^2).
+
+        A false match lands anywhere in the window (uniform over the ``(side - footprint)^2`` of view placements);
+        it passes the gate with probability ``q = min(1, gate area / placement area)``, the gate being the ellipse
+        ``v^T S^-1 v <= gate_d2`` of area ``pi gate_d2 sqrt(det S)``. With ``false_match_prob`` the share of false
+        matches among the localizer's fixes, the chance that a fix that passed the gate is false is
+        ``w = p q / (p q + (1 - p) (1 - exp(-gate_d2 / 2)))``, and such a fix, uniform inside the gate, is off the
+        prior by a covariance of ``gate_d2 / 4 S``: the term is ``w gate_d2 / 4 S``. It matters where the prior is
+        vague (after a gap the gate covers most of the window and cannot tell a false match from a true one) and
+        vanishes for a tight prior."""
+        p = self.config.false_match_prob
+        if p <= 0:
+            return np.zeros((2, 2))
+        g = self.config.gate_d2
+        S = prior.pos_cov + R
+        reach_m = max(1.0, side_m - footprint_m)
+        q = min(1.0, math.pi * g * math.sqrt(max(0.0, float(np.linalg.det(S)))) / (reach_m * reach_m))
+        w = p * q / (p * q + (1.0 - p) * (1.0 - math.exp(-g / 2.0)))
+        return w * g / 4.0 * S
 
     def _localize(self, view: UavView, w: SearchWindow, t_us: int) -> tuple[Fix, float, float] | None:
         """Localize in one window (moved inside the map where the map is larger than it); the fix in local ENU
@@ -289,13 +313,15 @@ class Estimator:
         lat, lon = self.mosaic.frame.to_latlon(st.east_m, st.north_m)
         has_vel = self.track.fixes_since_reset >= 2
         k2 = self.report_scale ** 2
+        pos_cov = st.pos_cov * k2 + self._false_cov
         return Estimate(
             t_us=int(st.t_us), lat_deg=float(lat), lon_deg=float(lon),
-            sigma_m=max(self.config.min_sigma_m, self.report_scale * st.sigma_m), confidence=float(confidence),
+            sigma_m=max(self.config.min_sigma_m, math.sqrt(max(0.0, float(np.trace(pos_cov))))),
+            confidence=float(confidence),
             vel_east_mps=float(st.x[2]) if has_vel else None, vel_north_mps=float(st.x[3]) if has_vel else None,
             alt_msl_m=None if telemetry is None else telemetry.alt_msl_m,
             alt_agl_m=float("nan") if telemetry is None else telemetry.alt_agl_m,
-            cov_enu_m2=_cov3(st.pos_cov * k2), vel_cov=_cov3(st.vel_cov * k2) if has_vel else None,
+            cov_enu_m2=_cov3(pos_cov), vel_cov=_cov3(st.vel_cov * k2) if has_vel else None,
             state=str(self.track.state), reset_counter=int(self.track.reset_counter),
             east_m=st.east_m, north_m=st.north_m, propagated=propagated)
 

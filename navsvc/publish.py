@@ -10,6 +10,19 @@ degree over a mosaic, so the covariance is not rotated further). Time: GPS_INPUT
 ``time_usec`` on the clock the autopilot expects (``local_time_us(t_ap_us)``: our monotonic clock, which PX4
 converts through TIMESYNC); HIL_GPS takes UTC.
 
+Time order of the local-position outputs: ODOMETRY / VISION_POSITION_ESTIMATE form one stream whose ``time_usec``
+strictly increases (ArduPilot's ExternalNav jitter correction and PX4's EV fusion expect monotonic sample times).
+Filter predictions are sent between image fixes stamped "now", and an image fix is ready only a processing delay
+after its frame's capture, so the daemon does not send a fix's local outputs at the capture time: it passes
+``local_estimate``, the filter state after the fix propagated to the time of sending
+(:meth:`navsvc.daemon.NavDaemon.process_frame`), and :meth:`Publisher.publish` enforces the order: an image fix's
+local stamp is raised to 1 us after the last one sent if it is not later (only when a prediction computed a
+moment later won the race to the lock: the pose is then that moment older than its stamp), and a prediction whose stamp is not later than the last one sent is
+dropped (counted in :attr:`Publisher.late_predictions`). The pose in these messages is the filter's state at
+``time_usec``, so the autopilot's delay parameters (``VISO_DELAY_MS``, ``EKF2_EV_DELAY``) only cover the link.
+GPS_INPUT (and NAMED_VALUE_FLOAT) keep the capture time: a GNSS receiver reports the time of its measurement, that
+stream carries image fixes only, and the latest-frame policy never hands over an older frame, so it stays in order.
+
 Integrity: one rule (:func:`trustworthy`; :func:`navsvc.outputs.gps_input_fields` applies the same one) decides
 whether an output may claim a good fix: GPS_INPUT and HIL_GPS ``fix_type`` 3 and ODOMETRY ``quality`` > 0 only for
 a TRACKING estimate whose confidence reaches ``[gps_input] min_confidence_3d``; otherwise GPS_INPUT/HIL_GPS say
@@ -79,6 +92,11 @@ class Publisher:
         self._origin_sent = False
         self._lock = threading.Lock()
         self.sent: dict[str, int] = {}
+        self._last_local_time_us: int | None = None  # time_usec of the last ODOMETRY / VISION_POSITION_ESTIMATE
+        #: ``time_usec`` of the local-position outputs sent for the last image fix (``None`` before one)
+        self.last_fix_local_time_us: int | None = None
+        #: predictions not sent because a local output with a later or equal stamp had already gone out
+        self.late_predictions = 0
 
     @property
     def wants_propagation(self) -> bool:
@@ -95,16 +113,47 @@ class Publisher:
         self.connection.send_fields(fields)
         self.sent[name] = self.sent.get(name, 0) + 1
 
-    def publish(self, estimate: Estimate) -> None:
-        """Every selected output for an image-fix estimate; only the local ones for a propagated one."""
+    def publish(self, estimate: Estimate, local_estimate: Estimate | None = None) -> bool:
+        """Every selected output for an image-fix estimate; only the local ones for a propagated one.
+
+        ``local_estimate`` (image fixes only): what the local-position outputs carry instead of ``estimate``, the
+        filter state after the fix at the time of sending (see the module docstring, time order). Returns False
+        when a prediction was dropped because its stamp was not later than the last local output's."""
+        fix = not estimate.propagated
+        local = local_estimate if (fix and local_estimate is not None) else estimate
         with self._lock:
+            t_local_us = self._local_stamp(local, fix) if any(n in LOCAL_OUTPUTS for n in self.enabled) else None
+            if t_local_us is None and not fix:
+                return False
             for name in self.enabled:
-                if estimate.propagated and name not in LOCAL_OUTPUTS:
+                if not fix and name not in LOCAL_OUTPUTS:
                     continue
                 try:
-                    self._publish_one(name, estimate)
+                    if name in LOCAL_OUTPUTS:
+                        self._publish_local(name, local, t_local_us)
+                    else:
+                        self._publish_one(name, estimate)
                 except ValueError as exc:  # an output refusing a value: log it, keep the others going
                     log.error("%s for t=%d us not sent: %s", name, estimate.t_us, exc)
+            if t_local_us is not None:
+                self._last_local_time_us = t_local_us
+                if fix:
+                    self.last_fix_local_time_us = t_local_us
+        return True
+
+    def _local_stamp(self, e: Estimate, fix: bool) -> int | None:
+        """The local outputs' ``time_usec`` for ``e``: strictly after the last one sent (a fix is moved up to 1 us
+        after it; a prediction that is not later is dropped: ``None``). Caller holds the lock."""
+        t_local = int(self.context.local_time_us(e.t_us))
+        last = self._last_local_time_us
+        if last is None or t_local > last:
+            return t_local
+        if fix:
+            log.debug("image fix local time %d us raised to %d us (after the last local output)", t_local, last + 1)
+            return last + 1
+        self.late_predictions += 1
+        log.debug("prediction at %d us dropped: a local output at %d us was already sent", t_local, last)
+        return None
 
     def _publish_one(self, name: str, e: Estimate) -> None:
         ctx = self.context
@@ -121,10 +170,8 @@ class Publisher:
             ms = int(e.t_us // 1000)
             self._send(name, out.named_value_float_fields("vn_conf", float(e.confidence), ms))
             self._send(name, out.named_value_float_fields("vn_sigma", float(e.sigma_m), ms))
-        elif name in LOCAL_OUTPUTS:
-            self._publish_local(name, e)
 
-    def _publish_local(self, name: str, e: Estimate) -> None:
+    def _publish_local(self, name: str, e: Estimate, t_local: int) -> None:
         if self._origin is None:
             self._origin = LocalFrame(e.lat_deg, e.lon_deg)
             self._origin_alt_m = e.alt_msl_m if e.alt_msl_m is not None else 0.0
@@ -144,7 +191,6 @@ class Publisher:
         yaw = out.yaw_deg_to_ned_rad(tel.yaw_deg) if tel is not None else 0.0
         roll = math.radians(tel.roll_deg) if tel is not None else 0.0
         pitch = math.radians(tel.pitch_deg) if tel is not None else 0.0
-        t_local = self.context.local_time_us(e.t_us)
         if name == "vision_position_estimate":
             self._send(name, out.vision_position_estimate_fields(t_local, n, ea, d, yaw, cov_ne, roll_rad=roll,
                                                                  pitch_rad=pitch, reset_counter=e.reset_counter))

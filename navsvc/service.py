@@ -1,7 +1,9 @@
 """``navsvc run``: assemble the daemon from the effective config and run it until the camera ends or a signal.
 
 Everything is validated before the link opens: config values (:mod:`navsvc.config`), the map, the camera source,
-the localizer and the selected outputs, so a bad setting fails at start with the key and the value.
+the localizer, the selected outputs and the signing key file (``[link] signing_key_path``: read and its
+permissions checked by :func:`navsvc.link.load_signing_key`), so a bad setting fails at start with the key and the
+value.
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ from maps import Mosaic
 from .camera import FrameSource, ImageFolderSource, LatestFrameReader, OpenCVCaptureSource
 from .config import NavConfig
 from .daemon import DaemonStats, NavDaemon
-from .errors import ConfigError
-from .link import MavlinkConnection
+from .errors import ConfigError, LinkError
+from .link import MavlinkConnection, load_signing_key
 from .localizers import create_localizer
 from .publish import OutputContext, Publisher
 from .tracklog import TrackLog
@@ -71,16 +73,33 @@ def check_config(cfg: NavConfig) -> None:
     Publisher(cfg, None, OutputContext(lambda: 0, lambda: 0, lambda t: t, lambda: None))  # checks [outputs]
 
 
+def signing_key(cfg: NavConfig) -> bytes | None:
+    """The MAVLink 2 signing key from ``[link] signing_key_path`` (``None`` when empty); :class:`ConfigError`
+    naming the key and the file when it is missing, malformed or readable by other users."""
+    path = cfg.link.signing_key_path
+    if not path:
+        return None
+    try:
+        return load_signing_key(path)
+    except LinkError as exc:
+        raise ConfigError(f"[link] signing_key_path = {path!r}: {exc}") from exc
+
+
 def run_service(cfg: NavConfig, init_latlon: tuple[float, float] | None = None,
                 stop_event: threading.Event | None = None) -> DaemonStats:
     """Run the daemon for ``cfg`` (already validated by :func:`navsvc.config.load_config`)."""
     check_config(cfg)
+    key = signing_key(cfg)
     loc = create_localizer(cfg.localizer.name, **cfg.localizer.options)
     with Mosaic(cfg.map.path) as mosaic:
         source = open_frame_source(cfg.camera.source, cfg.camera.timestamps)
         tracklog = TrackLog(cfg.tracklog.path) if cfg.tracklog.path else None
         link = MavlinkConnection.open(cfg.link.address, system_id=cfg.link.system_id,
-                                      component_id=cfg.link.component_id, heartbeat_hz=cfg.link.heartbeat_hz)
+                                      component_id=cfg.link.component_id, heartbeat_hz=cfg.link.heartbeat_hz,
+                                      signing_key=key, require_signing=cfg.link.require_signing)
+        if key is not None:
+            log.info("MAVLink 2 signing on (key %s); unsigned messages %s", cfg.link.signing_key_path,
+                     "refused" if cfg.link.require_signing else "accepted")
         try:
             with link:
                 daemon = NavDaemon(cfg, mosaic, loc, link, source, tracklog=tracklog)

@@ -10,9 +10,11 @@ then lost.
 
 Output (``output``): the daemon sends ``gps_input``, ``hil_gps`` or ``odometry`` (``[outputs] enabled``), and the
 emulator's message for each frame is scored. Matching a frame to its message, once the daemon has finished the
-frame: GPS_INPUT by ``time_usec`` (the frame's autopilot time); ODOMETRY by ``time_usec`` = the daemon's
-autopilot-to-local mapping of the estimate's time (propagated ODOMETRY between frames has other stamps and is not
-scored); HIL_GPS (stamped with UTC, never propagated) by order: the daemon's n-th HIL_GPS is the emulator's n-th.
+frame: GPS_INPUT by ``time_usec`` (the frame's autopilot time); ODOMETRY by ``time_usec`` = the stamp the
+daemon's publisher sent for the frame's fix (:attr:`navsvc.publish.Publisher.last_fix_local_time_us`: the filter
+state after the fix at the time of sending, so the local stream's time never goes backwards; its position is
+scored against the frame's ground truth, so it includes the vehicle's motion over the processing time; propagated
+ODOMETRY between frames is judged but not scored); HIL_GPS (stamped with UTC, never propagated) by order: the daemon's n-th HIL_GPS is the emulator's n-th.
 :func:`output_params` sets the autopilot parameters that make the flavour listen to the chosen output (PX4
 ``MAV_USEHILGPS = 1`` for HIL_GPS; ArduPilot ``VISO_TYPE = 1``, ``EK3_SRC1_POSXY = 6`` for ODOMETRY); the caller's
 ``autopilot_params`` win over them.
@@ -75,10 +77,9 @@ class _Matcher:
             return em.wait_for_position(lambda p: p.msg_type == "GPS_INPUT" and p.time_usec == t_boot_us,
                                         start, MESSAGE_WAIT_S)
         if self.output == "odometry":
-            est = d.last_estimate
-            if est is None:
+            t_local = d.publisher.last_fix_local_time_us
+            if t_local is None:
                 return None
-            t_local = d.autopilot_to_local_us(est.t_us)
             return em.wait_for_position(lambda p: p.msg_type == "ODOMETRY" and p.time_usec == t_local,
                                         start, MESSAGE_WAIT_S)
         nth = d.publisher.sent.get("hil_gps", 0)

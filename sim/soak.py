@@ -5,8 +5,9 @@ Seneca flight's photos at ``rate_hz`` (capture times spaced 1 / rate_hz apart on
 ``replay_minutes`` of flight time = minutes x 60 x rate_hz frames) and replays them as fast as the daemon goes.
 At every loop start the ground truth jumps back to the first photo (the track is lost and re-acquired: the LOST
 path is soaked too). A sampler thread records this process's resident memory (``VmRSS``) and open file descriptors
-every ``sample_s`` seconds. Growth is the last sample minus the median of the samples in the first 10 % of the run
-(after warm-up allocations), in MB and descriptors.
+every ``sample_s`` seconds. Growth is the last sample minus the median of the samples taken between 10 % and 20 % of
+the run (after warm-up allocations: caches, the emulator's and the scorer's per-frame records keep growing by a few
+hundred bytes a frame, which is counted), in MB and descriptors.
 """
 
 from __future__ import annotations
@@ -82,7 +83,10 @@ def soak(replay_minutes: float = 60.0, rate_hz: float = 10.0, localizer: str = "
         th.join(timeout=2 * sample_s)
     samples.append((time.perf_counter() - t0, _rss_mb(), _open_fds()))
     arr = np.array(samples, float)
-    head = arr[: max(1, len(arr) // 10)]
+    span = arr[-1, 0]
+    head = arr[(arr[:, 0] >= 0.1 * span) & (arr[:, 0] <= 0.2 * span)]
+    if len(head) == 0:
+        head = arr[:1]
     rss_growth = float(arr[-1, 1] - np.median(head[:, 1]))
     fd_growth = int(arr[-1, 2] - np.median(head[:, 2]))
     return {"replay_minutes": replay_minutes, "rate_hz": rate_hz, "frames": n, "localizer": localizer,
@@ -104,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     import logging
 
-    logging.basicConfig(level=logging.WARNING)
+    logging.basicConfig(level=logging.ERROR)
     res = soak(args.replay_minutes, args.rate_hz, args.localizer, args.sample_s)
     text = json.dumps(res, indent=2)
     print(text)

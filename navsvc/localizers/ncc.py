@@ -17,6 +17,7 @@ import numpy as np
 
 from maps import Window
 
+from ..errors import ConfigError
 from ..preprocess import UavView
 from .base import Fix, Localizer, register_localizer
 
@@ -47,11 +48,17 @@ class NccLocalizer(Localizer):
 
     ``window_m_per_px``: working resolution; ``exclusion_frac``: side-lobe exclusion radius as a fraction of the
     template side; ``min_confidence``: below it no fix is returned; ``sigma_px``: 1-sigma error of a fully
-    confident peak, in working pixels (the sigma grows as confidence falls; calibrated in Step 5).
+    confident peak, in working pixels (the sigma grows as confidence falls; calibrated in Step 5);
+    ``min_texture_std``: grey-level standard deviation (0..255, at the working resolution) below which a view gives no
+    fix and a map placement is not searched (flat terrain, a uniform map area: correlation there only matches noise).
     """
 
     def __init__(self, window_m_per_px: float = 0.75, exclusion_frac: float = 0.5, min_confidence: float = 0.05,
-                 sigma_px: float = 3.0, rotations_deg: tuple[float, ...] = (-10.0, -5.0, 0.0, 5.0, 10.0)):
+                 sigma_px: float = 3.0, rotations_deg: tuple[float, ...] = (-10.0, -5.0, 0.0, 5.0, 10.0),
+                 min_texture_std: float = 2.0):
+        if not (math.isfinite(min_texture_std) and min_texture_std >= 0):
+            raise ConfigError(f"ncc min_texture_std must be >= 0 grey levels, got {min_texture_std!r}")
+        self.min_texture_std = float(min_texture_std)
         self.window_m_per_px = float(window_m_per_px)
         self.exclusion_frac = float(exclusion_frac)
         self.min_confidence = float(min_confidence)
@@ -74,12 +81,18 @@ class NccLocalizer(Localizer):
         interp = cv2.INTER_AREA if tpl_px < view.image.shape[0] else cv2.INTER_LINEAR
         tpl = cv2.resize(_gray(view.image), (tpl_px, tpl_px), interpolation=interp)
         img = _gray(window.image)
-        if float(tpl.std()) < 1e-3:
+        if float(tpl.std()) < max(1e-3, self.min_texture_std):
             return None
         invalid = (~window.valid).astype(np.uint8)
         bad = None
         if invalid.any():  # a placement touching off-map pixels cannot be trusted
             bad = cv2.dilate(invalid, np.ones((tpl_px, tpl_px), np.uint8), anchor=(0, 0))
+        if self.min_texture_std > 0:  # nor one on a flat map patch
+            f = img.astype(np.float32)
+            mean = cv2.boxFilter(f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+            sq = cv2.boxFilter(f * f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+            flat = (sq - mean * mean < self.min_texture_std ** 2).astype(np.uint8)
+            bad = flat if bad is None else np.maximum(bad, flat)
         best = None
         for angle in self.rotations_deg:
             score = self._score(img, tpl, angle)

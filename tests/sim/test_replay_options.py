@@ -42,10 +42,12 @@ def test_ardupilot_odometry_output_is_scored_and_judged_as_external_nav(flight):
     assert report.fixes >= N_FRAMES - 1 and report.error_m["median"] < 5.0
     fixed = [r for r in report.per_frame if r.fixed]
     assert all(r.sigma_m is not None and r.sigma_m > 0 and r.latency_ms is not None for r in fixed)
-    # every scored ODOMETRY got a verdict; the only refusals are ExternalNav's rate rule (the tracker restarts when an
-    # image fix, stamped with its capture time, arrives after propagated ODOMETRY with later stamps)
+    # every scored ODOMETRY got a verdict, and ExternalNav takes them: the local stream's time_usec only increases
+    # (an image fix goes out as the filter state at the time of sending, after the predictions before it), so the
+    # rate tracker never restarts; the one refusal is the first sample of the stream, whose rate is not known yet
     assert report.accepted_fixes + sum(report.rejected.values()) == report.fixes
-    assert set(report.rejected) <= {"rate"}
+    assert report.rejected == {"rate": 1} and report.accepted_fixes == report.fixes - 1
+    assert "first sample" in fixed[0].reject_reason and all(r.accepted for r in fixed[1:])
 
 
 def test_realtime_paces_frames_by_their_timestamps(flight):
