@@ -6,15 +6,21 @@ A path wraps a network in eval mode and returns a function ``(uav, sat) -> FPIOu
 | path | what it does |
 |---|---|
 | ``fp32`` | the network as trained, float32, eager (the baseline) |
-| ``bf16`` | bf16 autocast around the float32 network (matmuls and convolutions in bf16, weights cast per call) |
+| ``bf16`` | bf16 autocast around (a copy of) the float32 network (matmuls and convolutions in bf16) |
 | ``bf16_cl`` | the weights themselves in bf16 and channels-last activations: no per-call casts, oneDNN's fast layouts |
 | ``compile`` | ``bf16_cl`` compiled by ``torch.compile`` (Inductor) with weight freezing: fused elementwise ops and |
 |  | prepacked oneDNN weights. The first call compiles (tens of seconds; Inductor's on-disk cache shortens later |
 |  | starts); it needs a C++ compiler |
 
-The correlation and the NCC statistics run in float32 in every path (see :mod:`model.heads`). :func:`auto_path`
-picks the fastest path the machine supports without a compiler at start-up (``bf16_cl`` on CPUs with fast bf16,
-else ``fp32``); ``compile`` is chosen explicitly (it pays off for a long-running daemon).
+In every bf16 path the first patch embedding (the 4x4 convolution that reads the images, and its norm) stays in
+float32: rounding the input pixels themselves to bf16's 8-bit mantissa is what moved post-processed heatmap peaks
+by more than 1 px on 5-10 % of the Seneca pairs (measured with the shipped weights; with that layer in float32 the
+share within 1 px was 99.2 % on the same pairs for ``bf16``, 97.5 % for ``bf16_cl``, whose residual stream and
+norms are bf16 too). The correlation and the NCC statistics run in float32 in every
+path (see :mod:`model.heads`). :func:`auto_path` picks
+``bf16`` on CPUs with fast bf16 (and on CUDA) — the fastest path that keeps the shipped weights' post-processed
+peak within 1 px of float32 on >= 99 % of pairs (``make bench``'s accuracy guard) — else ``fp32``. ``bf16_cl`` and
+``compile`` are faster and chosen explicitly (``[localizer.options] path``).
 """
 
 from __future__ import annotations
@@ -58,15 +64,45 @@ def compiler_available() -> bool:
 
 
 def auto_path(device: torch.device | str = "cpu") -> str:
-    """The default path for ``device``: ``bf16_cl`` where bf16 is fast (CPU with AMX/AVX-512-bf16, or CUDA)."""
+    """The default path for ``device``: ``bf16`` where bf16 is fast (CPU with AMX/AVX-512-bf16, or CUDA)."""
     dev = torch.device(device)
     if dev.type == "cuda":
-        return "bf16_cl"
-    return "bf16_cl" if bf16_supported() else "fp32"
+        return "bf16"
+    return "bf16" if bf16_supported() else "fp32"
 
 
 def _float_out(out: FPIOutput) -> FPIOutput:
     return FPIOutput(out.cls.float(), None if out.offset is None else out.offset.float())
+
+
+class _Float32(nn.Module):
+    """Runs ``inner`` in float32 (autocast off, floating inputs cast up) and casts floating outputs to
+    ``out_dtype`` (None: leave them float32) — a float32 island inside a bf16 network."""
+
+    def __init__(self, inner: nn.Module, out_dtype: torch.dtype | None = None):
+        super().__init__()
+        self.inner = inner.float()
+        self.out_dtype = out_dtype
+
+    def _cast(self, x):
+        if torch.is_tensor(x) and x.is_floating_point():
+            return x.to(self.out_dtype) if self.out_dtype is not None else x
+        if isinstance(x, tuple):
+            return tuple(self._cast(v) for v in x)
+        return x
+
+    def forward(self, x: torch.Tensor, *args, **kwargs):
+        with torch.autocast(x.device.type, enabled=False):
+            return self._cast(self.inner(x.float(), *args, **kwargs))
+
+
+def _input_layer_fp32(net: nn.Module, out_dtype: torch.dtype | None) -> nn.Module:
+    """``net`` with its backbone's first patch embedding in float32 (see the module docstring); networks without
+    a ``backbone.patch_embeds`` list (the two-stream baselines) are returned unchanged."""
+    embeds = getattr(getattr(net, "backbone", None), "patch_embeds", None)
+    if isinstance(embeds, nn.ModuleList) and len(embeds) and not isinstance(embeds[0], _Float32):
+        embeds[0] = _Float32(embeds[0], out_dtype)
+    return net
 
 
 def make_runner(net: nn.Module, path: str = "auto", device: torch.device | str | None = None) -> Runner:
@@ -90,7 +126,7 @@ def make_runner(net: nn.Module, path: str = "auto", device: torch.device | str |
             return _float_out(base(uav.to(dev), sat.to(dev)))
         return run_fp32
     if path == "bf16":
-        base = net.to(dev)
+        base = _input_layer_fp32(copy.deepcopy(net).to(dev), None)
 
         @torch.inference_mode()
         def run_autocast(uav: torch.Tensor, sat: torch.Tensor) -> FPIOutput:
@@ -98,6 +134,7 @@ def make_runner(net: nn.Module, path: str = "auto", device: torch.device | str |
                 return _float_out(base(uav.to(dev), sat.to(dev)))
         return run_autocast
     fast = copy.deepcopy(net).to(dev).to(torch.bfloat16).to(memory_format=torch.channels_last)
+    fast = _input_layer_fp32(fast, torch.bfloat16)
     fn: Callable = fast
     if path == "compile":
         import torch._inductor.config as inductor_config
@@ -107,7 +144,7 @@ def make_runner(net: nn.Module, path: str = "auto", device: torch.device | str |
 
     def run_bf16(uav: torch.Tensor, sat: torch.Tensor) -> FPIOutput:
         with torch.no_grad():
-            u = uav.to(dev, torch.bfloat16).contiguous(memory_format=torch.channels_last)
-            s = sat.to(dev, torch.bfloat16).contiguous(memory_format=torch.channels_last)
+            u = uav.to(dev).contiguous(memory_format=torch.channels_last)  # float32: the input layer is float32
+            s = sat.to(dev).contiguous(memory_format=torch.channels_last)
             return _float_out(fn(u, s))
     return run_bf16

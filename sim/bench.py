@@ -125,11 +125,13 @@ def bench_guard(workdir: Path, quick: bool) -> dict[str, Any]:
               "--out", str(root), "--positions", n, "--seed", "3", "--overwrite"] + extra)
         code = ("import json, sys, torch\n"
                 "torch.set_num_threads(2)\n"
-                "from navsvc.evaluation.guard import check_fast_path\n"
-                f"r = check_fast_path({str(root)!r}, 'auto')\n"
-                "print(json.dumps(r.as_dict()))\n")
+                "from navsvc.evaluation.guard import check_fast_paths\n"
+                f"rs = check_fast_paths({str(root)!r}, ['auto', 'bf16_cl'])\n"
+                "print(json.dumps([r.as_dict() for r in rs]))\n")
         out = _run([sys.executable, "-c", code])
-        res[name] = json.loads(out.strip().splitlines()[-1])
+        for i, row in enumerate(json.loads(out.strip().splitlines()[-1])):
+            row["default"] = i == 0
+            res[f"{name}/{row['fast_path']}"] = row
     return res
 
 
@@ -199,7 +201,8 @@ def readme_block(r: dict[str, Any]) -> str:
         lines += ["", "| accuracy guard (fast path vs fp32, shipped weights) | path | pairs | peak within 1 px | "
                   "holds (>= 99 %) |", "|---|---|---|---|---|"]
         for name, row in gd.items():
-            lines.append(f"| {name} | `{row['fast_path']}` | {row['pairs']} | "
+            tag = " (default)" if row.get("default") else ""
+            lines.append(f"| {name.split('/')[0]} | `{row['fast_path']}`{tag} | {row['pairs']} | "
                          f"{100 * row['share_within_tol']:.1f} % | {'yes' if row['holds'] else 'no'} |")
     lines += ["", MARK_END]
     return "\n".join(lines)

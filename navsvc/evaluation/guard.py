@@ -50,9 +50,16 @@ def _positions_px(loc: OsfpiLocalizer, view: UavView, window) -> np.ndarray:
     return np.array(rows, float)
 
 
-def check_fast_path(root: str | Path, fast_path: str, *, weights: str | None = None, limit: int | None = None,
-                    tol_px: float = 1.0, min_share: float = 0.99, samples: Sequence | None = None) -> GuardResult:
-    """Compare ``fast_path`` with ``fp32`` on the UL14-layout test set at ``root`` (first ``limit`` UAV images)."""
+def check_fast_path(root: str | Path, fast_path: str, **kwargs: Any) -> GuardResult:
+    """Compare ``fast_path`` with ``fp32`` on the UL14-layout test set at ``root`` (see :func:`check_fast_paths`)."""
+    return check_fast_paths(root, [fast_path], **kwargs)[0]
+
+
+def check_fast_paths(root: str | Path, fast_paths: Sequence[str], *, weights: str | None = None,
+                     limit: int | None = None, tol_px: float = 1.0, min_share: float = 0.99,
+                     samples: Sequence | None = None) -> list[GuardResult]:
+    """Compare each of ``fast_paths`` with ``fp32`` on the UL14-layout test set at ``root`` (first ``limit`` UAV
+    images), one float32 reference per pair."""
     root = Path(root)
     if samples is None:
         from model.data.ul14 import read_ul14_test
@@ -62,9 +69,10 @@ def check_fast_path(root: str | Path, fast_path: str, *, weights: str | None = N
     if not samples:
         raise EvalError(f"{root}: no test samples for the accuracy guard")
     ref = OsfpiLocalizer(weights=weights, path="fp32")
-    fast = OsfpiLocalizer(weights=weights, path=fast_path)
-    devs: list[float] = []
-    t_ref = t_fast = 0.0
+    fast = [OsfpiLocalizer(weights=weights, path=p) for p in fast_paths]
+    devs: list[list[float]] = [[] for _ in fast]
+    t_ref = 0.0
+    t_fast = [0.0] * len(fast)
     for sample in samples:
         view = UavView(image=read_rgb(sample.uav_path), footprint_m=float("nan"))
         for crop in sample.crops:
@@ -72,17 +80,21 @@ def check_fast_path(root: str | Path, fast_path: str, *, weights: str | None = N
             window = crop_window(crop, read_rgb(crop.path), ref.window_px(side_m))
             t0 = time.perf_counter()
             a = _positions_px(ref, view, window)
-            t1 = time.perf_counter()
-            b = _positions_px(fast, view, window)
-            t2 = time.perf_counter()
-            t_ref, t_fast = t_ref + t1 - t0, t_fast + t2 - t1
-            if a.shape != b.shape:  # one path gave a fix, the other none
-                devs.append(float("inf"))
-            else:
-                devs.append(float(np.max(np.abs(a - b))) if a.size else 0.0)
-    d = np.array(devs)
-    within = int(np.sum(d <= tol_px))
-    n = len(devs)
-    return GuardResult(dataset=str(root), fast_path=fast.path, pairs=n, within_tol=within,
-                       share_within_tol=within / n, max_deviation_px=float(d.max()), tol_px=float(tol_px),
-                       min_share=float(min_share), fp32_ms=1e3 * t_ref / n, fast_ms=1e3 * t_fast / n)
+            t_ref += time.perf_counter() - t0
+            for k, loc in enumerate(fast):
+                t1 = time.perf_counter()
+                b = _positions_px(loc, view, window)
+                t_fast[k] += time.perf_counter() - t1
+                if a.shape != b.shape:  # one path gave a fix, the other none
+                    devs[k].append(float("inf"))
+                else:
+                    devs[k].append(float(np.max(np.abs(a - b))) if a.size else 0.0)
+    out = []
+    for k, loc in enumerate(fast):
+        d = np.array(devs[k])
+        n = len(d)
+        within = int(np.sum(d <= tol_px))
+        out.append(GuardResult(dataset=str(root), fast_path=loc.path, pairs=n, within_tol=within,
+                               share_within_tol=within / n, max_deviation_px=float(d.max()), tol_px=float(tol_px),
+                               min_share=float(min_share), fp32_ms=1e3 * t_ref / n, fast_ms=1e3 * t_fast[k] / n))
+    return out

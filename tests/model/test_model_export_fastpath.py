@@ -54,7 +54,7 @@ def test_unknown_path_is_refused(tiny):
 
 
 def test_auto_path_follows_the_cpu():
-    assert auto_path("cpu") == ("bf16_cl" if bf16_supported() else "fp32")
+    assert auto_path("cpu") == ("bf16" if bf16_supported() else "fp32")
     assert set(PATHS) >= {"fp32", "bf16", "bf16_cl", "compile"}
 
 
