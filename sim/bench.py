@@ -160,7 +160,9 @@ def readme_block(r: dict[str, Any]) -> str:
     m = r["machine"]
     lines = [MARK_BEGIN, "",
              f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_gb']} GB; {m['system']}; measured "
-             f"{r['date']} in {r['wall_s']:.0f} s{' (--quick: not for quoting)' if r.get('quick') else ''}.", ""]
+             f"{r['date']} in {r['wall_s']:.0f} s{' (--quick: not for quoting)' if r.get('quick') else ''}"
+             + (" (sections: " + ", ".join(f"{k} {v}" for k, v in r["section_dates"].items()) + ")"
+                if r.get("section_dates") else "") + ".", ""]
     mod = r.get("model")
     if mod:
         rf = mod["roofline"]
@@ -194,16 +196,19 @@ def readme_block(r: dict[str, Any]) -> str:
         lines += ["", "| daemon on the embedded replay | frames/s | latency p50 ms | latency p95 ms | peak RSS MB | "
                   "fixes / frames |", "|---|---|---|---|---|---|"]
         for loc, row in dm.items():
-            lines.append(f"| `{loc}` | {row['fps']} | {row.get('latency_p50_ms', 'n/a')} | "
-                         f"{row.get('latency_p95_ms', 'n/a')} | {row['peak_rss_mb']} | {row['fixes']} / {row['frames']} |")
+            lat = [row.get(k) for k in ("latency_p50_ms", "latency_p95_ms")]
+            lat_s = [f"{v:.1f}" if isinstance(v, (int, float)) else "n/a" for v in lat]
+            lines.append(f"| `{loc}` | {row['fps']} | {lat_s[0]} | {lat_s[1]} | {row['peak_rss_mb']} | "
+                         f"{row['fixes']} / {row['frames']} |")
     gd = r.get("guard")
     if gd:
         lines += ["", "| accuracy guard (fast path vs fp32, shipped weights) | path | pairs | peak within 1 px | "
-                  "holds (>= 99 %) |", "|---|---|---|---|---|"]
+                  "holds (>= 99 %) | max peak move px | offset-refined within 1 px |", "|---|---|---|---|---|---|---|"]
         for name, row in gd.items():
             tag = " (default)" if row.get("default") else ""
             lines.append(f"| {name.split('/')[0]} | `{row['fast_path']}`{tag} | {row['pairs']} | "
-                         f"{100 * row['share_within_tol']:.1f} % | {'yes' if row['holds'] else 'no'} |")
+                         f"{100 * row['share_within_tol']:.1f} % | {'yes' if row['holds'] else 'no'} | "
+                         f"{row['max_deviation_px']:.1f} | {100 * row.get('refined_share_within_tol', float('nan')):.1f} % |")
     lines += ["", MARK_END]
     return "\n".join(lines)
 
@@ -224,11 +229,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="short runs, to try the command (numbers not for quoting)")
     p.add_argument("--sections", default="model,maps,daemon,guard")
     p.add_argument("--localizers", default="ncc,osfpi", help="daemon section: localizers to replay")
+    p.add_argument("--merge", help="start from this bench.json and replace only the sections run now")
     args = p.parse_args(argv)
     sections = [s for s in args.sections.split(",") if s]
     t0 = time.perf_counter()
-    res: dict[str, Any] = {"machine": machine(), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                           "quick": bool(args.quick)}
+    now = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    res: dict[str, Any] = {"machine": machine(), "date": now, "quick": bool(args.quick)}
+    old_wall = 0.0
+    if args.merge:  # keep the other sections of an earlier run (same machine), with their measurement times
+        old = json.loads(Path(args.merge).read_text(encoding="utf-8"))
+        dates = old.get("section_dates") or {k: old["date"] for k in ("model", "maps", "daemon", "guard") if k in old}
+        old_wall = float(old.get("wall_s", 0.0))
+        res = {**old, **res, "section_dates": {**dates, **{s: now for s in sections}}}
     with tempfile.TemporaryDirectory(prefix="navsvc-bench-") as tmp:
         work = Path(tmp)
         for name in sections:
@@ -245,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 p.error(f"unknown section {name!r}")
             sys.stderr.write(f"bench: {name} done in {time.perf_counter() - t:.0f} s\n")
-    res["wall_s"] = time.perf_counter() - t0
+    res["wall_s"] = old_wall + time.perf_counter() - t0
     Path(args.out).write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
     block = readme_block(res)
     print(block)

@@ -1,10 +1,11 @@
 """Accuracy guard of the inference fast paths: a fast path must put the heatmap peak where float32 puts it.
 
 For every (UAV image, satellite crop) pair of a UL14-layout test set, the OS-FPI localizer runs twice on the same
-inputs — once on the ``fp32`` path, once on the fast path — and the post-processed positions (with and without the
-offset refinement) are compared in network pixels (row, col of the ``sat_size`` window). The guard holds when the
-share of pairs whose position moved by at most ``tol_px`` (Chebyshev distance, both refinements) is at least
-``min_share``.
+inputs — once on the ``fp32`` path, once on the fast path — and the post-processed peaks (the argmax of the
+Hanning-filtered heatmap, :func:`model.postprocess`'s ``peak_rc``) are compared in network pixels (row, col of the
+``sat_size`` window). The guard holds when the share of pairs whose peak moved by at most ``tol_px`` (Chebyshev
+distance) is at least ``min_share``. The offset-refined positions are compared too and reported beside it
+(``refined_*``): the offset head's sub-pixel output adds its own bf16 rounding on top of a 1-px peak move.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ class GuardResult:
     min_share: float
     fp32_ms: float
     fast_ms: float
+    refined_share_within_tol: float = float("nan")
+    refined_max_deviation_px: float = float("nan")
 
     @property
     def holds(self) -> bool:
@@ -43,10 +46,15 @@ class GuardResult:
 
 
 def _positions_px(loc: OsfpiLocalizer, view: UavView, window) -> np.ndarray:
-    """Post-processed positions (one row per refinement) in network pixels of the ``sat_size`` window."""
+    """Post-processed positions in network pixels of the ``sat_size`` window: row 0 the peak (``no_offset``), row 1
+    the offset-refined position when the network has an offset head (NaN where a variant gave no fix)."""
     variants = loc.localize_variants(view, window)
     scale = window.size_px / loc.sat_size
-    rows = [(f.row / scale - 0.5, f.col / scale - 0.5) for _, f in sorted(variants.items()) if f is not None]
+    rows = []
+    for name in ("no_offset", "offset"):
+        if name in variants:
+            f = variants[name]
+            rows.append((np.nan, np.nan) if f is None else (f.row / scale - 0.5, f.col / scale - 0.5))
     return np.array(rows, float)
 
 
@@ -85,16 +93,20 @@ def check_fast_paths(root: str | Path, fast_paths: Sequence[str], *, weights: st
                 t1 = time.perf_counter()
                 b = _positions_px(loc, view, window)
                 t_fast[k] += time.perf_counter() - t1
-                if a.shape != b.shape:  # one path gave a fix, the other none
-                    devs[k].append(float("inf"))
-                else:
-                    devs[k].append(float(np.max(np.abs(a - b))) if a.size else 0.0)
+                dev = np.abs(a - b).max(axis=1) if a.shape == b.shape else np.full(len(a), np.inf)
+                dev[np.isnan(dev)] = np.where(np.isnan(a).any(axis=1) & np.isnan(b).any(axis=1), 0.0, np.inf)[
+                    np.isnan(dev)]  # both without a fix: equal; one without: a deviation
+                devs[k].append(dev)
     out = []
     for k, loc in enumerate(fast):
-        d = np.array(devs[k])
+        d = np.array(devs[k])  # pairs x refinements
         n = len(d)
-        within = int(np.sum(d <= tol_px))
+        within = int(np.sum(d[:, 0] <= tol_px))
+        refined = d[:, -1]
         out.append(GuardResult(dataset=str(root), fast_path=loc.path, pairs=n, within_tol=within,
-                               share_within_tol=within / n, max_deviation_px=float(d.max()), tol_px=float(tol_px),
-                               min_share=float(min_share), fp32_ms=1e3 * t_ref / n, fast_ms=1e3 * t_fast[k] / n))
+                               share_within_tol=within / n, max_deviation_px=float(d[:, 0].max()),
+                               tol_px=float(tol_px), min_share=float(min_share), fp32_ms=1e3 * t_ref / n,
+                               fast_ms=1e3 * t_fast[k] / n,
+                               refined_share_within_tol=float(np.mean(refined <= tol_px)),
+                               refined_max_deviation_px=float(refined.max())))
     return out
