@@ -165,6 +165,9 @@ def test_a_window_mostly_off_the_valid_map_gives_no_fix(half_masked_map, udp_rig
 def test_a_tilted_camera_sends_nothing(textured_map, udp_rig):
     rig = udp_rig(textured_map, outputs=("gps_input", "odometry", "hil_gps"), max_tilt_deg=15.0)
     rig.start_tracking(1_000_000)
+    # the first fix's ODOMETRY and HIL_GPS follow its GPS_INPUT on the wire: count them once they are in
+    assert wait_for(lambda: rig.ap.of("ODOMETRY") and rig.ap.of("HIL_GPS"), 3.0)
+    time.sleep(0.1)
     n_odo, n_hil = len(rig.ap.of("ODOMETRY")), len(rig.ap.of("HIL_GPS"))
     rig.ap.state(2_000_000, roll_deg=25.0)
     assert rig.wait_telemetry(2_000_000)
