@@ -25,9 +25,10 @@ KNOWN_OUTPUTS = ("gps_input", "odometry", "vision_position_estimate", "hil_gps",
 
 #: per localizer: ``sigma_scale`` turns its ``sigma_m`` into the filter's measurement noise (inlier scatter);
 #: ``report_scale`` multiplies the reported 1-sigma (covariance by its square) so that it matches the measured RMS
-#: error, wrong matches included. Both fitted on the embedded Seneca replay (README, "Calibration")
+#: error, wrong matches included. Both fitted on the embedded Seneca replay (README, "Calibration"); ``report_scale``
+#: for ncc refitted (1.5 -> 1.0) once the integrity monitor withheld the risky fixes (RMS sigma 11.9 / error 12.2 m)
 DEFAULT_SIGMA_SCALE = {"ncc": 1.6, "sift": 1.0, "osfpi": 1.0}
-DEFAULT_REPORT_SCALE = {"ncc": 1.5, "sift": 1.0, "osfpi": 1.0}
+DEFAULT_REPORT_SCALE = {"ncc": 1.0, "sift": 1.0, "osfpi": 1.0}
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,7 @@ class EstimatorConfig:
 
     ``hfov_deg`` is copied from ``[camera]`` (or derived from its ``fx``); ``sigma_scale`` maps a localizer name
     to the factor applied to its ``sigma_m`` for the filter, ``report_scale`` to the factor on the reported
-    1-sigma."""
+    1-sigma; ``integrity_*`` are the track-integrity monitor's rates and priors (``navsvc/integrity.py``)."""
 
     search_side_m: float = 300.0
     max_search_side_m: float = 600.0
@@ -102,6 +103,9 @@ class EstimatorConfig:
     reacquire_confidence: float = 0.4
     confirm_speed_mps: float = 0.0
     false_match_prob: float = 0.02
+    integrity_accept_rate: float = 0.73
+    integrity_fix_rate: float = 0.83
+    integrity_init_map_risk: float = 0.05
     min_valid_fraction: float = 0.3
     max_speed_mps: float = 25.0
     accel_psd: float = 5.0
@@ -135,6 +139,7 @@ class GpsInputConfig:
     satellites_visible: int = 10
     hdop_per_m: float = 0.2
     min_confidence_3d: float = 0.05
+    max_integrity_risk: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -187,6 +192,10 @@ def _unit(v: Any) -> bool:
     return 0.0 <= v <= 1.0
 
 
+def _open_unit(v: Any) -> bool:
+    return 0.0 < v < 1.0
+
+
 #: (section, key) -> (predicate, what it must be)
 _RULES: dict[tuple[str, str], tuple[Callable[[Any], bool], str]] = {
     ("camera", "hfov_deg"): (lambda v: 0 < v < 180, "in (0, 180)"),
@@ -204,6 +213,9 @@ _RULES: dict[tuple[str, str], tuple[Callable[[Any], bool], str]] = {
     ("estimator", "accept_confidence"): (_unit, "in [0, 1]"), ("estimator", "reacquire_confidence"): (_unit, "in [0, 1]"),
     ("estimator", "confirm_speed_mps"): (_nonneg, ">= 0"),
     ("estimator", "false_match_prob"): (lambda v: 0.0 <= v < 1.0, "in [0, 1)"),
+    ("estimator", "integrity_accept_rate"): (_open_unit, "in (0, 1)"),
+    ("estimator", "integrity_fix_rate"): (_open_unit, "in (0, 1)"),
+    ("estimator", "integrity_init_map_risk"): (_open_unit, "in (0, 1)"),
     ("estimator", "min_valid_fraction"): (_unit, "in [0, 1]"), ("estimator", "max_speed_mps"): (_pos, "> 0"),
     ("estimator", "accel_psd"): (_pos, "> 0"), ("estimator", "gate_d2"): (_pos, "> 0"),
     ("estimator", "init_lat_deg"): (lambda v: isinstance(v, (int, float)) and -90 <= v <= 90, "a number in [-90, 90]"),
@@ -225,6 +237,7 @@ _RULES: dict[tuple[str, str], tuple[Callable[[Any], bool], str]] = {
     ("gps_input", "gps_id"): (lambda v: 0 <= v <= 255, "in [0, 255]"),
     ("gps_input", "satellites_visible"): (lambda v: 0 <= v <= 255, "in [0, 255]"),
     ("gps_input", "hdop_per_m"): (_pos, "> 0"), ("gps_input", "min_confidence_3d"): (_unit, "in [0, 1]"),
+    ("gps_input", "max_integrity_risk"): (_unit, "in [0, 1]"),
     ("outputs", "enabled"): (lambda v: all(x in KNOWN_OUTPUTS for x in v) and len(set(v)) == len(v),
                              f"a list of distinct names from {', '.join(KNOWN_OUTPUTS)}"),
     ("outputs", "propagate_hz"): (lambda v: 0 <= v <= 200, "in [0, 200]"),

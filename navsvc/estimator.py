@@ -5,7 +5,8 @@ prior = constant-velocity Kalman filter (:mod:`navsvc.filter`) predicted to the 
 (:mod:`navsvc.tracking`: one window of side ``2 n_sigma_window sigma + footprint`` around the prior, clamped to
 the localizer's ``window_side_range_m`` and ``[search_side_m, max_search_side_m]``; a coarse grid of windows when
 LOST) -> localizer -> window pixel -> local ENU -> filter update, gated on the innovation's Mahalanobis distance ->
-:class:`Estimate` from the filter's posterior.
+track-integrity update (:mod:`navsvc.integrity`: the probability that the track follows false matches, from the
+frame's outcome and the gate's share of the window) -> :class:`Estimate` from the filter's posterior.
 
 Frames and units: positions WGS84 degrees outside, metres in the mosaic's local ENU frame inside
 (``mosaic.frame.to_enu``); velocities ENU m/s; covariances m^2 (position) and m^2/s^2 (velocity); time the
@@ -33,6 +34,7 @@ from .camera import CameraModel
 from .config import EstimatorConfig
 from .errors import ConfigError
 from .filter import ConstantVelocityFilter, FilterState
+from .integrity import TrackIntegrity, false_match_weight, gate_share
 from .localizers import Fix, Localizer
 from .preprocess import UavView, prepare_view
 from .telemetry import Telemetry
@@ -52,7 +54,8 @@ class Estimate:
     velocity covariance ``(var_ve, cov_ven, var_vn)`` m^2/s^2 or ``None``; ``state`` the track state
     (``INIT``/``TRACKING``/``DEGRADED``/``LOST``); ``reset_counter`` incremented on every jump/re-acquisition;
     ``east_m``/``north_m`` the position in the mosaic's local ENU frame; ``propagated`` True for a filter prediction
-    between image fixes."""
+    between image fixes; ``integrity_risk`` the probability that the track follows false matches
+    (:mod:`navsvc.integrity`)."""
 
     t_us: int
     lat_deg: float
@@ -70,6 +73,7 @@ class Estimate:
     east_m: float | None = None
     north_m: float | None = None
     propagated: bool = False
+    integrity_risk: float = 0.0
 
     def __post_init__(self) -> None:
         if self.cov_enu_m2 is None:
@@ -103,6 +107,9 @@ class Estimator:
         self.last_fix_enu: tuple[float, float, float] | None = None  # the best fix of the last frame (diagnostics)
         self._candidate: tuple[int, float, float, float] | None = None  # a jump waiting for confirmation
         self._false_cov = np.zeros((2, 2))  # the reported covariance's false-match term (m^2), see _false_match_cov
+        self.integrity = TrackIntegrity(config.integrity_accept_rate, config.integrity_fix_rate,
+                                        config.integrity_init_map_risk, config.false_match_prob, config.gate_d2)
+        self._last_R = np.eye(2) * config.min_sigma_m ** 2 / 2.0  # the last accepted fix's R, sizes a miss's gate
         self.side_lo_m, self.side_hi_m = self._side_limits()
 
     def _side_limits(self) -> tuple[float, float]:
@@ -134,6 +141,8 @@ class Estimator:
                           vel_var=self.config.init_vel_sigma_mps ** 2)
         self.track.restart()
         self._false_cov = np.zeros((2, 2))
+        self.integrity.restart()
+        self._last_R = np.eye(2) * self.config.min_sigma_m ** 2 / 2.0
         log.info("estimator initialised at lat=%.7f lon=%.7f (1-sigma %.0f m)", lat_deg, lon_deg, s)
 
     def shift_clock(self, delta_us: int) -> None:
@@ -187,7 +196,10 @@ class Estimator:
             found = self._localize(view, w, t_us)
             if found is not None and (best is None or found[0].confidence > best[0].confidence):
                 best = found
+        gated_search = state is not TrackState.LOST
         if best is None:
+            if gated_search and self.last_outcome != "map_edge":
+                self.integrity.on_miss(self._gate_share(prior, self._last_R, windows[0].side_m, footprint))
             return self._miss(t_us, "map_edge" if self.last_outcome == "map_edge" else "no_fix")
         fix, fe, fn = best
         self.last_fix_enu = (fe, fn, fix.confidence)
@@ -208,9 +220,15 @@ class Estimator:
             log.info("frame at t=%d us: re-acquired %.0f m from the prior at confidence %.2f (%s)", t_us,
                      math.hypot(fe - prior.east_m, fn - prior.north_m), fix.confidence, state)
             self.filter.reset(t_us, fe, fn, R, vel_var=cfg.init_vel_sigma_mps ** 2)
+            self.integrity.on_jump()
             accepted = jump = True
         if not accepted:
+            if gated_search:
+                self.integrity.on_miss(self._gate_share(prior, R, windows[0].side_m, footprint))
             return self._miss(t_us, "gated")
+        if not jump:
+            self.integrity.on_accept(self._gate_share(prior, R, windows[0].side_m, footprint))
+        self._last_R = R
         self.track.on_fix(jump)
         self._candidate = None
         self.last_outcome = "jump" if jump else "accepted"
@@ -233,6 +251,9 @@ class Estimator:
             self._candidate = None
         return ok
 
+    def _gate_share(self, prior: FilterState, R: np.ndarray, side_m: float, footprint_m: float) -> float:
+        return gate_share(prior.pos_cov + R, self.config.gate_d2, side_m, footprint_m)
+
     def _false_match_cov(self, prior: FilterState, R: np.ndarray, side_m: float, footprint_m: float) -> np.ndarray:
         """The false-match term of the reported covariance after a gated update (m^2).
 
@@ -249,9 +270,7 @@ class Estimator:
             return np.zeros((2, 2))
         g = self.config.gate_d2
         S = prior.pos_cov + R
-        reach_m = max(1.0, side_m - footprint_m)
-        q = min(1.0, math.pi * g * math.sqrt(max(0.0, float(np.linalg.det(S)))) / (reach_m * reach_m))
-        w = p * q / (p * q + (1.0 - p) * (1.0 - math.exp(-g / 2.0)))
+        w = false_match_weight(p, gate_share(S, g, side_m, footprint_m), g)
         return w * g / 4.0 * S
 
     def _localize(self, view: UavView, w: SearchWindow, t_us: int) -> tuple[Fix, float, float] | None:
@@ -323,7 +342,8 @@ class Estimator:
             alt_agl_m=float("nan") if telemetry is None else telemetry.alt_agl_m,
             cov_enu_m2=_cov3(pos_cov), vel_cov=_cov3(st.vel_cov * k2) if has_vel else None,
             state=str(self.track.state), reset_counter=int(self.track.reset_counter),
-            east_m=st.east_m, north_m=st.north_m, propagated=propagated)
+            east_m=st.east_m, north_m=st.north_m, propagated=propagated,
+            integrity_risk=float(self.integrity.risk))
 
     def predict_estimate(self, t_us: int, telemetry: Telemetry | None = None) -> Estimate | None:
         """The filter's prediction at ``t_us`` (growing covariance) for outputs sent between image fixes;

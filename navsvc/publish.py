@@ -25,7 +25,9 @@ stream carries image fixes only, and the latest-frame policy never hands over an
 
 Integrity: one rule (:func:`trustworthy`; :func:`navsvc.outputs.gps_input_fields` applies the same one) decides
 whether an output may claim a good fix: GPS_INPUT and HIL_GPS ``fix_type`` 3 and ODOMETRY ``quality`` > 0 only for
-a TRACKING estimate whose confidence reaches ``[gps_input] min_confidence_3d``; otherwise GPS_INPUT/HIL_GPS say
+a TRACKING estimate whose confidence reaches ``[gps_input] min_confidence_3d`` and whose integrity risk (the
+probability that the track follows false matches, :mod:`navsvc.integrity`) is at most ``[gps_input]
+max_integrity_risk``; otherwise GPS_INPUT/HIL_GPS say
 "no fix" (1) and ODOMETRY says "failed" (-1).
 """
 
@@ -67,11 +69,12 @@ class OutputContext:
     telemetry: Callable[[], Telemetry | None]
 
 
-def trustworthy(estimate: Estimate, min_confidence: float) -> bool:
-    """Whether an estimate may be sent as a good fix: the track is TRACKING and the confidence (finite) is at least
-    ``min_confidence``."""
+def trustworthy(estimate: Estimate, min_confidence: float, max_integrity_risk: float = 1.0) -> bool:
+    """Whether an estimate may be sent as a good fix: the track is TRACKING, the confidence (finite) is at least
+    ``min_confidence`` and the integrity risk at most ``max_integrity_risk``."""
     c = float(estimate.confidence)
-    return estimate.state == "TRACKING" and math.isfinite(c) and c >= min_confidence
+    return estimate.state == "TRACKING" and math.isfinite(c) and c >= min_confidence \
+        and float(estimate.integrity_risk) <= max_integrity_risk
 
 
 class Publisher:
@@ -161,7 +164,7 @@ class Publisher:
             self._send(name, out.gps_input_fields(e, self.config.gps_input, ctx.unix_time_us()))
         elif name == "hil_gps":
             g = self.config.gps_input
-            good = trustworthy(e, g.min_confidence_3d)
+            good = trustworthy(e, g.min_confidence_3d, g.max_integrity_risk)
             self._send(name, out.hil_gps_fields(
                 ctx.unix_time_us(), e.lat_deg, e.lon_deg, e.alt_msl_m if e.alt_msl_m is not None else 0.0,
                 e.sigma_m, e.vel_north_mps, e.vel_east_mps, fix_type=3 if good else 1,
@@ -201,7 +204,7 @@ class Publisher:
             vel_n, vel_e = e.vel_north_mps, e.vel_east_mps
         else:
             vcov_ne, vel_n, vel_e = np.eye(2) * UNKNOWN_VEL_VAR, 0.0, 0.0
-        healthy = trustworthy(e, self.config.gps_input.min_confidence_3d)
+        healthy = trustworthy(e, self.config.gps_input.min_confidence_3d, self.config.gps_input.max_integrity_risk)
         self._send(name, out.odometry_fields(t_local, n, ea, d, vel_n, vel_e, 0.0, yaw, cov_ne, vcov_ne,
                                              roll_rad=roll, pitch_rad=pitch, reset_counter=e.reset_counter % 256,
                                              quality=out.quality_from_confidence(e.confidence, healthy)))

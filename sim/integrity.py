@@ -14,13 +14,17 @@ Replays (the real daemon over UDP to the emulator, :func:`sim.replay.replay`, lo
 - ``wrong_map``: the Seneca flight over the Seneca ortho rotated 180 degrees and written with the original
   georeference (a map of the right place with other content).
 
-``python -m sim.integrity [--frames N] [--out DIR]`` runs the three and prints the table (the numbers in
+- ``other_site`` (``--other-site PATH``, repeatable): the Seneca flight over another site's orthophoto resized onto
+  the Seneca ortho's grid and georeference (:func:`write_other_site_map`; e.g. the shared Vienna orthophoto).
+
+``python -m sim.integrity [--frames N] [--out DIR] [--other-site PATH]`` runs the three (or more) and prints the table (the numbers in
 ``docs/reliability.md`` come from it); ``--frames`` limits the Seneca flights to their first N frames.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import shutil
 import tempfile
@@ -31,6 +35,7 @@ import numpy as np
 import rasterio
 
 from maps import Mosaic
+from navsvc.config import NavConfig
 
 from .errors import SimConfigError
 from .replay import replay
@@ -118,6 +123,27 @@ def write_rotated_map(src: Path, dst: Path) -> Path:
     return dst
 
 
+def write_other_site_map(site: Path, template: Path, dst: Path) -> Path:
+    """A map of another site on ``template``'s georeference: ``site``'s image (any CRS, at least 3 bands) resized
+    onto ``template``'s pixel grid (OpenCV area/linear resampling; the aspect may stretch) and written with
+    ``template``'s transform and CRS: the right place's georeference, another place's content."""
+    import cv2
+
+    with rasterio.open(template) as ds:
+        profile = ds.profile.copy()
+        h, w = ds.height, ds.width
+    with rasterio.open(site) as ds:
+        if ds.count < 3:
+            raise SimConfigError(f"{site}: need an RGB map, got {ds.count} band(s)")
+        rgb = np.moveaxis(ds.read((1, 2, 3)), 0, -1)
+    interp = cv2.INTER_AREA if rgb.shape[0] > h else cv2.INTER_LINEAR
+    data = np.moveaxis(cv2.resize(rgb, (w, h), interpolation=interp), -1, 0)
+    profile.update(compress="deflate", photometric="rgb", count=3, dtype="uint8")
+    with rasterio.open(dst, "w", **profile) as out:
+        out.write(np.ascontiguousarray(data))
+    return dst
+
+
 def featureless_flight(map_path: Path, n_frames: int | None = None) -> SyntheticFlight:
     """East-west across the middle of the map and back (lines 60 m apart), at ``FEATURELESS_SPEED_MPS``, 1 Hz."""
     with Mosaic(map_path) as mosaic:
@@ -132,21 +158,45 @@ def featureless_flight(map_path: Path, n_frames: int | None = None) -> Synthetic
                            camera=CameraSpec(73.7, 640, 480), effects=ImageEffects(noise_sigma=2.0), seed=1)
 
 
-def run_seneca(folder: Path = SENECA, map_path: Path | None = None) -> IntegrityRow:
-    return integrity_row("seneca", replay(FolderCsvSequence(folder), map_path or folder / SENECA_MAP, "ncc"))
+def run_seneca(folder: Path = SENECA, map_path: Path | None = None,
+               config: NavConfig | None = None) -> tuple[str, ReplayReport]:
+    return "seneca", replay(FolderCsvSequence(folder), map_path or folder / SENECA_MAP, "ncc", config=config)
 
 
-def run_wrong_map(folder: Path, work: Path) -> IntegrityRow:
+def run_wrong_map(folder: Path, work: Path, config: NavConfig | None = None) -> tuple[str, ReplayReport]:
     rotated = write_rotated_map(SENECA / SENECA_MAP, work / "rotated180.tif")
-    return integrity_row("wrong_map", replay(FolderCsvSequence(folder), rotated, "ncc"))
+    return "wrong_map", replay(FolderCsvSequence(folder), rotated, "ncc", config=config)
 
 
-def run_featureless(work: Path, n_frames: int | None = None) -> IntegrityRow:
+def run_other_site(folder: Path, work: Path, site: Path,
+                   config: NavConfig | None = None) -> tuple[str, ReplayReport]:
+    other = write_other_site_map(site, SENECA / SENECA_MAP, work / f"other_{site.stem}.tif")
+    return f"other_site ({site.stem})", replay(FolderCsvSequence(folder), other, "ncc", config=config)
+
+
+def run_featureless(work: Path, n_frames: int | None = None,
+                    config: NavConfig | None = None) -> tuple[str, ReplayReport]:
     blank = write_featureless_map(SENECA / SENECA_MAP, work / "featureless.tif",
                                   FEATURELESS_S * FEATURELESS_SPEED_MPS)
     with SyntheticSequence(blank, featureless_flight(blank, n_frames), cache_dir=work / "frames",
                            name="featureless") as seq:
-        return integrity_row("featureless", replay(seq, blank, "ncc"))
+        return "featureless", replay(seq, blank, "ncc", config=config)
+
+
+def sweep_table(runs: list[tuple[str, ReplayReport]], thresholds: list[float]) -> str:
+    """Sent fixes / fixes beyond 3 sigma per replay if only the frames whose integrity risk is at most each
+    threshold were sent (the runs made with the rule off: ``max_integrity_risk = 1``)."""
+    lines = ["| max_integrity_risk | " + " | ".join(name for name, _ in runs) + " |",
+             "|---" * (len(runs) + 1) + "|"]
+    for th in thresholds:
+        cells = []
+        for _, rep in runs:
+            sent = [r for r in rep.per_frame if r.fixed and r.integrity_risk is not None and r.integrity_risk <= th]
+            over = sum(1 for r in sent if r.error_m is not None and r.sigma_m is not None
+                       and r.error_m > OVERCONFIDENT_K * r.sigma_m)
+            cells.append(f"{len(sent)} / {over}")
+        lines.append(f"| {th:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def table(rows: list[IntegrityRow]) -> str:
@@ -186,17 +236,31 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=None, help="first N frames of the Seneca flights (default: all)")
     p.add_argument("--featureless-frames", type=int, default=None, help="frames of the synthetic flight")
     p.add_argument("--out", type=Path, default=None, help="work folder (default: a temporary one, removed)")
+    p.add_argument("--other-site", type=Path, action="append", default=[],
+                   help="an RGB GeoTIFF of another site, replayed on Seneca's georeference (repeatable)")
+    p.add_argument("--sweep", default="", help="comma-separated max_integrity_risk values: replay with the rule "
+                   "off and print sent fixes / fixes beyond 3 sigma for each")
     args = p.parse_args(argv)
     work = args.out or Path(tempfile.mkdtemp(prefix="navsvc-integrity-"))
     work.mkdir(parents=True, exist_ok=True)
     try:
         folder = SENECA if args.frames is None else _subset(work / "seneca", args.frames)
-        rows = [run_seneca(folder), run_featureless(work, args.featureless_frames), run_wrong_map(folder, work)]
+        thresholds = [float(v) for v in args.sweep.split(",") if v.strip()]
+        base = NavConfig()
+        cfg = dataclasses.replace(base, gps_input=dataclasses.replace(base.gps_input, max_integrity_risk=1.0)) \
+            if thresholds else None
+        runs = [run_seneca(folder, config=cfg), run_featureless(work, args.featureless_frames, config=cfg),
+                run_wrong_map(folder, work, config=cfg)]
+        runs += [run_other_site(folder, work, site, config=cfg) for site in args.other_site]
+        rows = [integrity_row(name, rep) for name, rep in runs]
         print(table(rows))
+        if thresholds:
+            print()
+            print(sweep_table(runs, thresholds))
     finally:
         if args.out is None:
             shutil.rmtree(work, ignore_errors=True)
-    return 0 if all(r.passes for r in rows) else 1
+    return 0 if thresholds or all(r.passes for r in rows) else 1
 
 
 if __name__ == "__main__":

@@ -159,8 +159,9 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
                 t_push = time.monotonic()
                 done = feed.push(Frame(image, t_boot_us, clock="autopilot", name=item.image_path.name), wait=True)
                 state = str(daemon.estimator.state) if done else None
+                risk = float(daemon.estimator.integrity.risk) if done else None
                 msg = matcher.find(t_boot_us, start) if daemon.stats.fixes_sent > sent_before else None
-                obs = _observe(item, t_push, state, msg)
+                obs = dataclasses.replace(_observe(item, t_push, state, msg), integrity_risk=risk)
                 observations.append(obs)
                 if loop is not None:
                     if obs.good and obs.accepted and obs.fix_lat_deg is not None:

@@ -43,6 +43,7 @@ class FrameResult:
     state: str | None = None
     latency_ms: float | None = None
     rds: float | None = None
+    integrity_risk: float | None = None
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,7 @@ class FrameObservation:
     accepted: bool | None = None
     reject_reason: str | None = None  # the verdict's text, e.g. "hacc 7.2 m > 5.0 m"
     reject_code: str | None = None  # its short code, e.g. "hacc"
+    integrity_risk: float | None = None  # the daemon's track integrity risk after the frame (navsvc.integrity)
 
 
 @dataclass
@@ -165,7 +167,8 @@ def summarise(errors_m: list[float], frames: int) -> tuple[dict[str, float | Non
 def frame_result(obs: FrameObservation) -> FrameResult:
     """Score one observation against its item's ground truth."""
     it = obs.item
-    base = dict(t_s=it.t_us / 1e6, truth_lat_deg=it.truth_lat_deg, truth_lon_deg=it.truth_lon_deg, state=obs.state)
+    base = dict(t_s=it.t_us / 1e6, truth_lat_deg=it.truth_lat_deg, truth_lon_deg=it.truth_lon_deg, state=obs.state,
+                integrity_risk=obs.integrity_risk)
     lw = it.label_window
     if not obs.good or obs.fix_lat_deg is None or obs.fix_lon_deg is None:
         rds = None if lw is None else 0.0

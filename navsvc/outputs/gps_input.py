@@ -75,7 +75,8 @@ def gps_input_fields(estimate: Estimate, config: GpsInputConfig, time_unix_us: i
     else:
         vn, ve = float(estimate.vel_north_mps), float(estimate.vel_east_mps)
     week, week_ms = gps_week_ms(time_unix_us)
-    good = estimate.state == "TRACKING" and estimate.confidence >= config.min_confidence_3d
+    good = estimate.state == "TRACKING" and estimate.confidence >= config.min_confidence_3d \
+        and estimate.integrity_risk <= config.max_integrity_risk
     return GpsInputFields(
         time_usec=int(estimate.t_us),
         gps_id=int(config.gps_id),

@@ -20,4 +20,5 @@ def test_reported_sigma_matches_the_measured_rms_error_on_the_seneca_replay():
     rms_err = math.sqrt(sum(r.error_m ** 2 for r in fixed) / len(fixed))
     rms_sigma = math.sqrt(sum(r.sigma_m ** 2 for r in fixed) / len(fixed))
     assert 1 / 1.5 <= rms_sigma / rms_err <= 1.5, (rms_sigma, rms_err)
-    assert report.error_m["median"] < 10.0 and report.within_m["10"] >= 0.60
+    # within 10 m of all frames: 62 % before the integrity monitor withheld the risky fixes, 49 % with it
+    assert report.error_m["median"] < 10.0 and report.within_m["10"] >= 0.45

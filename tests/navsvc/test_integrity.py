@@ -1,5 +1,6 @@
 """The integrity rule: when the estimate is not trustworthy — the track DEGRADED, LOST or not yet acquired, a
-low-confidence fix, a search window mostly off the valid map, the camera tilted too far — no GPS_INPUT (or
+low-confidence fix, a track whose integrity risk (navsvc.integrity) is too high, a search window mostly off the valid
+map, the camera tilted too far — no GPS_INPUT (or
 HIL_GPS) with fix_type >= 3 and no ODOMETRY with quality > 0 is sent. Each condition on its own, with a control
 that sends a good fix, so that every test can fail."""
 
@@ -60,6 +61,7 @@ UNTRUSTWORTHY = {
     "low-confidence": dict(confidence=0.04),  # below [gps_input] min_confidence_3d = 0.05
     "nan-confidence": dict(confidence=float("nan")),
     "degraded-prediction": dict(state="DEGRADED", propagated=True),
+    "integrity-risk": dict(integrity_risk=0.2),  # above [gps_input] max_integrity_risk = 0.03
 }
 
 

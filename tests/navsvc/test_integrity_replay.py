@@ -2,7 +2,8 @@
 with fix_type >= 3, at most 1 % have a true error beyond 3 x their reported 1-sigma (horiz_accuracy), and none comes
 while the daemon's track state after the frame is LOST. Three replays through the real daemon (``sim.integrity``):
 the embedded Seneca flight, a synthetic flight with 60 s over featureless (uniform grey) terrain, and the Seneca
-flight over a map of the same georeference with other content (the ortho rotated 180 degrees). The full-flight
+flight over a map of the same georeference with other content (the ortho rotated 180 degrees; ``python -m
+sim.integrity --other-site`` adds a real other site). The full-flight
 numbers: ``python -m sim.integrity`` (docs/reliability.md). Slow (~20-40 s each)."""
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ def test_the_seneca_flight_sends_no_confident_wrong_fix():
     report = replay(FolderCsvSequence(SENECA), SENECA / integrity.SENECA_MAP, localizer="ncc")
     row = integrity.integrity_row("seneca", report)
     _check(row, report)
-    assert row.fixes >= 100 and row.within_10m >= 0.60  # and the good fixes are still sent
+    # and the good fixes are still sent: 106 fixes before the integrity monitor, 84 with it (the rest withheld while
+    # the track's integrity risk is above [gps_input] max_integrity_risk, mostly just after re-acquisitions)
+    assert row.fixes >= 80 and row.within_10m >= 0.45
 
 
 @pytest.mark.timeout(300)
@@ -62,8 +65,6 @@ def test_the_wrong_map_never_sends_a_good_fix_while_lost(wrong_map_report):
     assert len(fixed) <= 20  # few frames of 164 give a fix at all
 
 
-@pytest.mark.xfail(strict=True, reason="known gap (docs/reliability.md): on a map of other content, consecutive "
-                                       "frames give mutually consistent false matches that pass the gate")
 @pytest.mark.timeout(300)
 def test_the_wrong_map_sends_no_confident_wrong_fix(wrong_map_report):
     row = integrity.integrity_row("wrong_map", wrong_map_report)

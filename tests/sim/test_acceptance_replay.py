@@ -38,7 +38,8 @@ def _check_consistent(report):
 def test_default_ekf3_checks_refuse_fixes_whose_sigma_exceeds_5_m(short_flight):
     report = replay(FolderCsvSequence(short_flight), SENECA / "ortho_0p30m.tif", localizer="ncc")
     fixed = _check_consistent(report)
-    assert report.autopilot == "ardupilot" and report.fixes >= 5
+    # (3, not 8: the integrity monitor withholds the first fixes taken through the wide gate after the GNSS start)
+    assert report.autopilot == "ardupilot" and report.fixes >= 3
     # every fix whose reported 1-sigma is above 5 m is refused by EKF3's hAcc check, with its number in the text
     for r in fixed:
         if r.sigma_m > 5.0:

@@ -23,7 +23,8 @@ def short_flight(tmp_path):
 def test_replay_scores_fixes_and_counts_an_unreadable_frame(short_flight):
     report = replay(FolderCsvSequence(short_flight), SENECA / "ortho_0p30m.tif", localizer="ncc")
     assert report.frames == N_FRAMES and report.unreadable_frames == 1
-    assert 6 <= report.fixes <= N_FRAMES - 1
+    # 9 readable frames; the integrity monitor withholds the first fixes taken through the wide gate after the start
+    assert 4 <= report.fixes <= N_FRAMES - 1
     assert report.error_m["median"] < 10.0
     assert report.within_m["10"] >= 0.5
     assert report.fps > 0

@@ -29,9 +29,11 @@ def test_px4_takes_hil_gps_once_mav_usehilgps_is_set(flight):
     assert report.output == "hil_gps" and report.autopilot_params == {"MAV_USEHILGPS": 1}
     assert report.fixes >= N_FRAMES - 1 and report.error_m["median"] < 5.0
     fixed = [r for r in report.per_frame if r.fixed]
-    # PX4's EKF2_REQ_EPH (3 m) refuses navsvc's honest sigma; eph is our 1-sigma in cm
-    assert all(r.sigma_m > 3.0 and r.reject_reason == f"hacc {r.sigma_m:.1f} m > 3.0 m" for r in fixed)
-    assert report.rejected == {"hacc": report.fixes}
+    # PX4's EKF2_REQ_EPH (3 m) refuses every fix whose honest sigma is above it; eph is our 1-sigma in cm
+    refused = [r for r in fixed if r.sigma_m > 3.0]
+    assert refused and all(r.reject_reason == f"hacc {r.sigma_m:.1f} m > 3.0 m" for r in refused)
+    assert all(r.accepted for r in fixed if r.sigma_m <= 3.0)
+    assert report.rejected == {"hacc": len(refused)}
     looser = replay(flight, ORTHO, autopilot="px4", output="hil_gps", autopilot_params={"EKF2_REQ_EPH": 50.0})
     assert looser.accepted_fixes == looser.fixes >= N_FRAMES - 1 and looser.rejected == {}
 

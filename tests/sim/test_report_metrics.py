@@ -85,7 +85,7 @@ def test_report_json_metrics_recomputed_from_per_frame(seneca_report):
     assert len(rows) == data["frames"] == N_FRAMES and data["unreadable_frames"] == 1
     fixed = [r for r in rows if r["fixed"]]
     errors = np.array([r["error_m"] for r in fixed])
-    assert data["fixes"] == len(fixed) >= 5
+    assert data["fixes"] == len(fixed) >= 3  # the integrity monitor withholds some of the first fixes
     for r in fixed:  # per-frame errors against the truth carried in per_frame, geodesic
         _, _, d = GEOD.inv(r["fix_lon_deg"], r["fix_lat_deg"], r["truth_lon_deg"], r["truth_lat_deg"])
         assert r["error_m"] == pytest.approx(d, abs=1e-6)
