@@ -42,6 +42,8 @@ from .tracking import SearchWindow, TrackMonitor, TrackState, clamp_side, coarse
 
 log = logging.getLogger(__name__)
 
+DUPLICATE_WINDOW_FRAC = 0.05  # search windows whose centres are closer than this share of their side are one
+
 
 @dataclass(frozen=True)
 class Estimate:
@@ -190,8 +192,12 @@ class Estimator:
         searched: list[tuple[float, float]] = []
         for w in windows:
             centre = self._inside_map(w.east_m, w.north_m, w.side_m)
-            if any(math.hypot(centre[0] - e, centre[1] - n) < 1.0 for e, n in searched):
-                continue  # near the map's edges grid windows collapse onto the same one (metres, exact duplicates)
+            # near the map's edges grid windows collapse onto (nearly) the same one: on a map about as wide as the
+            # window, clamping from either side leaves centres a metre or two apart (the map's ENU bounding box is
+            # a little wider than its grid), which search the same placements; grid windows proper are
+            # side - footprint apart
+            if any(math.hypot(centre[0] - e, centre[1] - n) < DUPLICATE_WINDOW_FRAC * w.side_m for e, n in searched):
+                continue
             searched.append(centre)
             found = self._localize(view, w, t_us)
             if found is not None and (best is None or found[0].confidence > best[0].confidence):

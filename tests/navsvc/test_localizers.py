@@ -70,3 +70,21 @@ def test_registry():
         create_localizer("nope")
     with pytest.raises(LocalizerError, match="bad options"):
         create_localizer("ncc", not_an_option=1)
+
+
+def test_ncc_threads_give_the_same_fix_as_one_thread_and_are_validated(textured_map):
+    from maps import Mosaic
+    from navsvc.errors import ConfigError
+    from navsvc.localizers import create_localizer
+    from navsvc.preprocess import UavView
+
+    with Mosaic(textured_map) as mosaic:
+        lat, lon = mosaic.frame.to_latlon(0.0, 0.0)
+        window = mosaic.crop(float(lat), float(lon), 150.0, 300)
+        crop = window.image[100:200, 80:180].copy()  # a 50 m view, off the window's centre
+        view = UavView(image=crop, footprint_m=50.0)
+        one = create_localizer("ncc", threads=1).localize(view, window)
+        two = create_localizer("ncc", threads=2).localize(view, window)
+    assert one is not None and one == two
+    with pytest.raises(ConfigError, match="ncc threads must be an integer >= 1, got 0"):
+        create_localizer("ncc", threads=0)

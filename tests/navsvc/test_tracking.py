@@ -151,3 +151,21 @@ def test_coarse_multi_window_search_when_lost_on_seneca():
     jumps = [i for i, r in enumerate(rows) if r[0] == "jump"]
     assert jumps and rows[jumps[0]][2] < 10.0
     assert all(r[2] < 10.0 for r in rows[jumps[0]:] if r[2] is not None) and est.state is TrackState.TRACKING
+
+
+@pytest.mark.timeout(60)
+def test_a_lost_search_on_a_map_about_as_wide_as_its_window_searches_it_once():
+    """The embedded map (588 x 498 m) is narrower than a 600 m LOST window: every grid window is clamped onto the
+    map's centre, from either side a metre or two apart (the map's ENU bounding box is a little wider than its grid);
+    they are one window, searched once (it was searched twice per LOST frame)."""
+    it = list(FolderCsvSequence(SENECA))[20]
+    calls = []
+    with Mosaic(SENECA / "ortho_0p30m.tif") as mosaic:
+        ncc = create_localizer("ncc")
+        est = Estimator(mosaic, ncc, dataclasses.replace(EstimatorConfig(), hfov_deg=73.7))
+        original = ncc.localize
+        ncc.localize = lambda view, window: calls.append(window.size_px) or original(view, window)
+        est.reset(it.truth_lat_deg, it.truth_lon_deg, it.t_us, sigma_m=400.0)  # prior beyond lost_sigma_m: LOST
+        tel = Telemetry(it.t_us, it.yaw_deg % 360, 0, 0, it.alt_agl_m, it.alt_msl_m)
+        est.process(read_image(it.image_path), it.t_us, tel)
+    assert est.last_outcome in ("jump", "gated", "no_fix") and len(calls) == 1, calls
