@@ -133,7 +133,8 @@ class EstimatorConfig:
 class GpsInputConfig:
     """GPS_INPUT choices. ``gps_id`` must be the zero-based GPS instance the autopilot expects (ArduPilot drops a
     mismatch silently); ``satellites_visible`` is a constant reported while the fix is good; ``hdop_per_m`` turns
-    the 1-sigma horizontal error into HDOP (hdop = sigma_m x hdop_per_m)."""
+    the 1-sigma horizontal error into HDOP (hdop = sigma_m x hdop_per_m); below ``min_confidence_3d`` or above
+    ``max_integrity_risk`` (:mod:`navsvc.integrity`) no output claims a good fix."""
 
     gps_id: int = 0
     satellites_visible: int = 10

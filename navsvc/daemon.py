@@ -64,10 +64,13 @@ class DaemonStats:
     refused as unusable images (also counted in ``errors``); ``bad_telemetry``: frames skipped because the attitude
     was not finite or the height above ground not positive; ``foreign_telemetry``: telemetry messages ignored
     because another system than the autopilot sent them; ``clock_resets``: autopilot clock restarts followed;
-    ``late_predictions``: predictions not sent because an image fix with a later stamp had already gone out."""
+    ``late_predictions``: predictions not sent because an image fix with a later stamp had already gone out;
+    ``withheld_integrity``: published estimates whose integrity risk was above ``[gps_input] max_integrity_risk``
+    (sent as "no fix", counted in ``fixes_sent`` too)."""
 
     frames: int = 0
     fixes_sent: int = 0
+    withheld_integrity: int = 0
     no_fix: int = 0
     no_telemetry: int = 0
     not_initialised: int = 0
@@ -247,6 +250,7 @@ class NavDaemon:
         if self.tracklog is not None:
             self.tracklog.write(estimate)
         self.stats.fixes_sent += 1
+        self.stats.withheld_integrity += estimate.integrity_risk > self.config.gps_input.max_integrity_risk
         self.last_estimate = estimate
         return estimate
 

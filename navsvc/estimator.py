@@ -42,7 +42,9 @@ from .tracking import SearchWindow, TrackMonitor, TrackState, clamp_side, coarse
 
 log = logging.getLogger(__name__)
 
-DUPLICATE_WINDOW_FRAC = 0.05  # search windows whose centres are closer than this share of their side are one
+#: search windows whose centres are closer than this share of their side (and than a quarter of the grid spacing,
+#: side - footprint) are one
+DUPLICATE_WINDOW_FRAC = 0.05
 
 
 @dataclass(frozen=True)
@@ -196,7 +198,8 @@ class Estimator:
             # window, clamping from either side leaves centres a metre or two apart (the map's ENU bounding box is
             # a little wider than its grid), which search the same placements; grid windows proper are
             # side - footprint apart
-            if any(math.hypot(centre[0] - e, centre[1] - n) < DUPLICATE_WINDOW_FRAC * w.side_m for e, n in searched):
+            same_m = min(DUPLICATE_WINDOW_FRAC * w.side_m, 0.25 * max(1.0, w.side_m - footprint))
+            if any(math.hypot(centre[0] - e, centre[1] - n) < same_m for e, n in searched):
                 continue
             searched.append(centre)
             found = self._localize(view, w, t_us)
@@ -226,7 +229,7 @@ class Estimator:
             log.info("frame at t=%d us: re-acquired %.0f m from the prior at confidence %.2f (%s)", t_us,
                      math.hypot(fe - prior.east_m, fn - prior.north_m), fix.confidence, state)
             self.filter.reset(t_us, fe, fn, R, vel_var=cfg.init_vel_sigma_mps ** 2)
-            self.integrity.on_jump()
+            self.integrity.on_jump(len(searched))
             accepted = jump = True
         if not accepted:
             if gated_search:

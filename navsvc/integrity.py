@@ -18,15 +18,20 @@ placements, so inside the gate only with the gate's share ``q`` of the placement
 Evidence per frame searched around the prior (Bayes on the odds, the same likelihood ratios for both beliefs):
 
 - an accepted fix: likelihood ratio wrong/right ``fix_rate q / accept_rate`` (a fix inside a tight gate is strong
-  evidence for the track, one inside a gate as wide as the window is none); then the chance that this fix itself is
+  evidence for the track, one inside a gate as wide as the window is none, or even slightly against it: 1.14 with
+  the defaults); then the chance that this fix itself is
   a false match that the gate let in, ``w`` (:func:`false_match_weight` with the false-match rate
   ``map_risk + (1 - map_risk) false_match_prob``), moves the track onto a false fix: ``risk += (1 - risk) w``;
 - a miss (no fix, or a fix outside the gate): ``(1 - fix_rate q) / (1 - accept_rate)``;
-- a re-acquisition (a jump from a wide search, no gate): ``risk = w`` with ``q = 1``: a wrong map or a false match;
+- a re-acquisition (a jump from a wide search of ``n`` windows, no gate): ``risk = 1 - (1 - w)^n`` with ``w`` at
+  ``q = 1``: a wrong map or a false match in any of the windows;
 - the initial position (GNSS): ``risk = 0``, ``map_risk = init_map_risk`` (the prior that the map is wrong).
 
-Frames searched while LOST carry no evidence about a track that is already given up. The rule built on it
-(:func:`navsvc.publish.trustworthy`): a good fix only while ``risk <= max_integrity_risk``.
+Frames searched while LOST carry no evidence about a track that is already given up; nor do frames without a
+search (camera tilted) or whose window is off the map. Frames are treated as independent, which they are not
+(a wrong map can give a short run of mutually consistent false matches): the threshold's margin is measured, not
+derived (docs/reliability.md). The rule built on it (:func:`good_fix`): a good fix only while
+``risk <= max_integrity_risk``.
 """
 
 from __future__ import annotations
@@ -58,6 +63,16 @@ def false_match_weight(p: float, q: float, gate_d2: float) -> float:
     return p * q / (p * q + inside)
 
 
+def good_fix(state: str, confidence: float, integrity_risk: float, min_confidence: float,
+             max_integrity_risk: float) -> bool:
+    """The integrity rule, one place for every output: a good fix (GPS_INPUT/HIL_GPS ``fix_type`` 3, ODOMETRY
+    ``quality`` > 0, a VISION_POSITION_ESTIMATE at all) only for a TRACKING estimate whose confidence (finite) is at
+    least ``min_confidence`` and whose integrity risk is at most ``max_integrity_risk``."""
+    c, r = float(confidence), float(integrity_risk)
+    return state == "TRACKING" and math.isfinite(c) and c >= min_confidence and math.isfinite(r) \
+        and r <= max_integrity_risk
+
+
 def _bayes(prob: float, lr_wrong: float) -> float:
     p = min(1.0 - MIN_PROB, max(MIN_PROB, prob))
     odds = p / (1.0 - p) * lr_wrong
@@ -72,6 +87,10 @@ class TrackIntegrity:
         for name, v in (("accept_rate", accept_rate), ("fix_rate", fix_rate), ("init_map_risk", init_map_risk)):
             if not (math.isfinite(v) and 0.0 < v < 1.0):
                 raise ConfigError(f"integrity {name} must be in (0, 1), got {v!r}")
+        if not (math.isfinite(false_match_prob) and 0.0 <= false_match_prob < 1.0):
+            raise ConfigError(f"integrity false_match_prob must be in [0, 1), got {false_match_prob!r}")
+        if not (math.isfinite(gate_d2) and gate_d2 > 0):
+            raise ConfigError(f"integrity gate_d2 must be > 0, got {gate_d2!r}")
         self.accept_rate = float(accept_rate)
         self.fix_rate = float(fix_rate)
         self.init_map_risk = float(init_map_risk)
@@ -88,9 +107,11 @@ class TrackIntegrity:
         self.risk = 0.0
         self.map_risk = self.init_map_risk
 
-    def on_jump(self) -> None:
-        """The track was restarted at a confident fix from a wide search (no gate: ``q = 1``)."""
-        self.risk = false_match_weight(self._false_rate(), 1.0, self.gate_d2)
+    def on_jump(self, n_windows: int = 1) -> None:
+        """The track was restarted at the most confident fix of a wide search over ``n_windows`` windows (no gate:
+        ``q = 1`` in each)."""
+        w = false_match_weight(self._false_rate(), 1.0, self.gate_d2)
+        self.risk = 1.0 - (1.0 - w) ** max(1, int(n_windows))
 
     def on_accept(self, q: float) -> None:
         """A fix was accepted through a gate of share ``q`` (:func:`gate_share`)."""

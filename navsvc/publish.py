@@ -28,7 +28,7 @@ whether an output may claim a good fix: GPS_INPUT and HIL_GPS ``fix_type`` 3 and
 a TRACKING estimate whose confidence reaches ``[gps_input] min_confidence_3d`` and whose integrity risk (the
 probability that the track follows false matches, :mod:`navsvc.integrity`) is at most ``[gps_input]
 max_integrity_risk``; otherwise GPS_INPUT/HIL_GPS say
-"no fix" (1) and ODOMETRY says "failed" (-1).
+"no fix" (1), ODOMETRY says "failed" (-1) and VISION_POSITION_ESTIMATE (which has no quality field) is not sent.
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ from . import outputs as out
 from .config import NavConfig
 from .errors import ConfigError
 from .estimator import Estimate
+from .integrity import good_fix
 from .telemetry import Telemetry
 
 log = logging.getLogger(__name__)
@@ -69,12 +70,9 @@ class OutputContext:
     telemetry: Callable[[], Telemetry | None]
 
 
-def trustworthy(estimate: Estimate, min_confidence: float, max_integrity_risk: float = 1.0) -> bool:
-    """Whether an estimate may be sent as a good fix: the track is TRACKING, the confidence (finite) is at least
-    ``min_confidence`` and the integrity risk at most ``max_integrity_risk``."""
-    c = float(estimate.confidence)
-    return estimate.state == "TRACKING" and math.isfinite(c) and c >= min_confidence \
-        and float(estimate.integrity_risk) <= max_integrity_risk
+def trustworthy(estimate: Estimate, min_confidence: float, max_integrity_risk: float) -> bool:
+    """Whether an estimate may be sent as a good fix (:func:`navsvc.integrity.good_fix`)."""
+    return good_fix(estimate.state, estimate.confidence, estimate.integrity_risk, min_confidence, max_integrity_risk)
 
 
 class Publisher:
@@ -173,6 +171,7 @@ class Publisher:
             ms = int(e.t_us // 1000)
             self._send(name, out.named_value_float_fields("vn_conf", float(e.confidence), ms))
             self._send(name, out.named_value_float_fields("vn_sigma", float(e.sigma_m), ms))
+            self._send(name, out.named_value_float_fields("vn_risk", float(e.integrity_risk), ms))
 
     def _publish_local(self, name: str, e: Estimate, t_local: int) -> None:
         if self._origin is None:
@@ -195,6 +194,9 @@ class Publisher:
         roll = math.radians(tel.roll_deg) if tel is not None else 0.0
         pitch = math.radians(tel.pitch_deg) if tel is not None else 0.0
         if name == "vision_position_estimate":
+            # no quality field to say "untrusted": an untrusted estimate is not sent at all
+            if not trustworthy(e, self.config.gps_input.min_confidence_3d, self.config.gps_input.max_integrity_risk):
+                return
             self._send(name, out.vision_position_estimate_fields(t_local, n, ea, d, yaw, cov_ne, roll_rad=roll,
                                                                  pitch_rad=pitch, reset_counter=e.reset_counter))
             return

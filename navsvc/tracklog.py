@@ -21,7 +21,7 @@ log = logging.getLogger(__name__)
 
 COLUMNS = ("t_us", "lat_deg", "lon_deg", "east_m", "north_m", "sigma_m", "var_e_m2", "cov_en_m2", "var_n_m2",
            "vel_east_mps", "vel_north_mps", "var_ve", "cov_ven", "var_vn", "confidence", "state", "reset_counter",
-           "alt_msl_m", "alt_agl_m")
+           "alt_msl_m", "alt_agl_m", "integrity_risk")
 
 
 def _num(v: float | None) -> float | None:
@@ -37,7 +37,7 @@ def estimate_row(e: Estimate) -> dict[str, object]:
             "var_n_m2": var_n, "vel_east_mps": _num(e.vel_east_mps), "vel_north_mps": _num(e.vel_north_mps),
             "var_ve": _num(ve), "cov_ven": _num(ven), "var_vn": _num(vn), "confidence": e.confidence,
             "state": e.state, "reset_counter": int(e.reset_counter), "alt_msl_m": _num(e.alt_msl_m),
-            "alt_agl_m": _num(e.alt_agl_m)}
+            "alt_agl_m": _num(e.alt_agl_m), "integrity_risk": _num(e.integrity_risk)}
 
 
 class TrackLog:

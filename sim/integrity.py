@@ -17,7 +17,11 @@ Replays (the real daemon over UDP to the emulator, :func:`sim.replay.replay`, lo
 - ``other_site`` (``--other-site PATH``, repeatable): the Seneca flight over another site's orthophoto resized onto
   the Seneca ortho's grid and georeference (:func:`write_other_site_map`; e.g. the shared Vienna orthophoto).
 
-``python -m sim.integrity [--frames N] [--out DIR] [--other-site PATH]`` runs the three (or more) and prints the table (the numbers in
+``--sweep 0.02,0.03,...`` replays with the rule off (``[gps_input] max_integrity_risk = 1``), prints that table
+(labelled), then sent fixes / fixes beyond 3 sigma had only the frames whose per-frame integrity risk is at most each
+value been sent (exit status 0: a sweep judges nothing).
+
+``python -m sim.integrity [--frames N] [--out DIR] [--other-site PATH] [--sweep LIST]`` runs the three (or more) and prints the table (the numbers in
 ``docs/reliability.md`` come from it); ``--frames`` limits the Seneca flights to their first N frames.
 """
 
@@ -245,7 +249,13 @@ def main(argv: list[str] | None = None) -> int:
     work.mkdir(parents=True, exist_ok=True)
     try:
         folder = SENECA if args.frames is None else _subset(work / "seneca", args.frames)
-        thresholds = [float(v) for v in args.sweep.split(",") if v.strip()]
+        try:
+            thresholds = [float(v) for v in args.sweep.split(",") if v.strip()]
+        except ValueError:
+            raise SimConfigError(f"--sweep needs comma-separated numbers, got {args.sweep!r}") from None
+        bad = [v for v in thresholds if not 0.0 <= v <= 1.0]
+        if bad:
+            raise SimConfigError(f"--sweep values must be in [0, 1], got {bad}")
         base = NavConfig()
         cfg = dataclasses.replace(base, gps_input=dataclasses.replace(base.gps_input, max_integrity_risk=1.0)) \
             if thresholds else None
@@ -253,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
                 run_wrong_map(folder, work, config=cfg)]
         runs += [run_other_site(folder, work, site, config=cfg) for site in args.other_site]
         rows = [integrity_row(name, rep) for name, rep in runs]
+        if thresholds:
+            print("With the integrity rule off (max_integrity_risk = 1):\n")
         print(table(rows))
         if thresholds:
             print()

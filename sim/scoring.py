@@ -25,7 +25,8 @@ _GEOD = Geod(ellps="WGS84")
 @dataclass(frozen=True)
 class FrameResult:
     """One frame's outcome. ``t_s``: sequence time; ``truth_*``: WGS84 ground truth; ``state``: the daemon's track
-    state after the frame (``None`` when unknown); ``latency_ms``: frame push -> message receipt (wall clock);
+    state after the frame (``None`` when unknown); ``latency_ms``: frame push -> message receipt (wall clock), for
+    every frame whose message arrived, a claimed fix or not;
     ``rds``: RDS against the frame's label window (``None`` without one)."""
 
     index: int
@@ -170,13 +171,13 @@ def frame_result(obs: FrameObservation) -> FrameResult:
     base = dict(t_s=it.t_us / 1e6, truth_lat_deg=it.truth_lat_deg, truth_lon_deg=it.truth_lon_deg, state=obs.state,
                 integrity_risk=obs.integrity_risk)
     lw = it.label_window
-    if not obs.good or obs.fix_lat_deg is None or obs.fix_lon_deg is None:
-        rds = None if lw is None else 0.0
-        return FrameResult(it.index, it.image_path.name, False, None, rds=rds, **base)
-    err = geodesic_error_m(obs.fix_lat_deg, obs.fix_lon_deg, it.truth_lat_deg, it.truth_lon_deg)
     latency = None
     if obs.rx_monotonic_s is not None and obs.push_monotonic_s is not None:
         latency = 1000.0 * (obs.rx_monotonic_s - obs.push_monotonic_s)
+    if not obs.good or obs.fix_lat_deg is None or obs.fix_lon_deg is None:
+        rds = None if lw is None else 0.0
+        return FrameResult(it.index, it.image_path.name, False, None, rds=rds, latency_ms=latency, **base)
+    err = geodesic_error_m(obs.fix_lat_deg, obs.fix_lon_deg, it.truth_lat_deg, it.truth_lon_deg)
     rds = None if lw is None else m.rds_score(lw.to_fraction(obs.fix_lat_deg, obs.fix_lon_deg),
                                               lw.to_fraction(it.truth_lat_deg, it.truth_lon_deg))
     return FrameResult(it.index, it.image_path.name, True, err, obs.fix_lat_deg, obs.fix_lon_deg, obs.sigma_m,
@@ -209,5 +210,5 @@ def score(observations: Sequence[FrameObservation], **report_fields) -> ReplayRe
         time_to_first_fix_s=m.time_to_first_fix_s([r.t_s for r in results], [r.fixed for r in results]),
         lock_losses=losses, lock_loss_source=source,
         sigma_calibration=m.sigma_calibration(errors, [r.sigma_m for r in fixed]),
-        latency_ms=m.latency_ms([r.latency_ms for r in fixed]),
+        latency_ms=m.latency_ms([r.latency_ms for r in results]),
         rds_mean=m.rds_mean([r.rds for r in results]), per_frame=results, **report_fields)

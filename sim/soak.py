@@ -91,6 +91,7 @@ def soak(replay_minutes: float = 60.0, rate_hz: float = 10.0, localizer: str = "
     fd_growth = int(arr[-1, 2] - np.median(head[:, 2]))
     return {"replay_minutes": replay_minutes, "rate_hz": rate_hz, "frames": n, "localizer": localizer,
             "wall_s": round(time.perf_counter() - t0, 1), "fps": round(report.fps, 2), "fixes": report.fixes,
+            "messages": int(report.latency_ms.get("n") or 0),
             "daemon_errors": report.daemon_errors, "samples": len(samples),
             "rss_start_mb": round(float(np.median(head[:, 1])), 1), "rss_end_mb": round(float(arr[-1, 1]), 1),
             "rss_max_mb": round(float(arr[:, 1].max()), 1), "rss_growth_mb": round(rss_growth, 1),

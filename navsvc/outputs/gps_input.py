@@ -1,8 +1,10 @@
 """GPS_INPUT (MAVLink #232) fields from an estimate — for ArduPilot's AP_GPS_MAV (``GPS1_TYPE=14``).
 
 A pure function: tests check the values without a socket; the daemon encodes them with pymavlink's codec.
-Choices: ``fix_type`` 3 (3D) only while the track is TRACKING and the localizer's confidence is at least
-``min_confidence_3d``, else 1 (no fix: DEGRADED/LOST/INIT estimates never reach the EKF as a fix);
+Choices: ``fix_type`` 3 (3D) only while the track is TRACKING, the localizer's confidence is at least
+``min_confidence_3d`` and the track's integrity risk at most ``max_integrity_risk``
+(:func:`navsvc.integrity.good_fix`), else 1 (no fix: DEGRADED/LOST/INIT or untrusted estimates never reach the EKF
+as a fix);
 ``horiz_accuracy`` is the estimate's 1-sigma error; ``hdop`` = sigma x ``hdop_per_m`` (0.2 by default, so
 ArduPilot's EKF3 HDOP limit of 2.5 is reached at 12.5 m 1-sigma); vertical quantities are ignored (altitude is the
 autopilot's own barometric/AMSL value fed back); horizontal velocity is sent once two fixes exist.
@@ -15,6 +17,7 @@ from typing import ClassVar
 
 from ..config import GpsInputConfig
 from ..estimator import Estimate
+from ..integrity import good_fix
 from .gps_time import gps_week_ms
 
 # GPS_INPUT_IGNORE_FLAGS (MAVLink common.xml)
@@ -75,8 +78,8 @@ def gps_input_fields(estimate: Estimate, config: GpsInputConfig, time_unix_us: i
     else:
         vn, ve = float(estimate.vel_north_mps), float(estimate.vel_east_mps)
     week, week_ms = gps_week_ms(time_unix_us)
-    good = estimate.state == "TRACKING" and estimate.confidence >= config.min_confidence_3d \
-        and estimate.integrity_risk <= config.max_integrity_risk
+    good = good_fix(estimate.state, estimate.confidence, estimate.integrity_risk, config.min_confidence_3d,
+                    config.max_integrity_risk)
     return GpsInputFields(
         time_usec=int(estimate.t_us),
         gps_id=int(config.gps_id),

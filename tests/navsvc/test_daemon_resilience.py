@@ -138,7 +138,9 @@ def test_several_outputs_at_once_and_the_track_log(textured_map, tmp_path):
     log.close()
     assert wait_for(lambda: len(rig.of("ODOMETRY")) == 3, 2.0)
     assert len(rig.of("GPS_INPUT")) == 3 and len(rig.of("VISION_POSITION_ESTIMATE")) == 3
-    assert len(rig.of("SET_GPS_GLOBAL_ORIGIN")) == 1 and len(rig.of("NAMED_VALUE_FLOAT")) == 6
+    assert len(rig.of("SET_GPS_GLOBAL_ORIGIN")) == 1 and len(rig.of("NAMED_VALUE_FLOAT")) == 9  # 3 per fix
+    names = [m.name if isinstance(m.name, str) else m.name.decode() for m in rig.of("NAMED_VALUE_FLOAT")]
+    assert {n.rstrip("\x00") for n in names} == {"vn_conf", "vn_sigma", "vn_risk"}
     assert any(b"acquired" in bytes(m.text, "ascii") if isinstance(m.text, str) else b"acquired" in m.text
                for m in rig.of("STATUSTEXT"))
     odo = rig.of("ODOMETRY")[-1]

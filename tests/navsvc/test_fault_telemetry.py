@@ -77,11 +77,18 @@ def test_yaw_jumps_give_no_wrong_fix_and_yaw_wraps_through_north(textured_map, u
     assert rig.wait_telemetry(5_000_000)
     rig.push(image, 5_000_000, name="heading-350-again")
     assert wait_for(lambda: len(rig.gps_inputs()) == 2, 3.0)
-    # tracking resumes at the right place; after three misses in a row the integrity monitor may still hold the
-    # fix back (fix_type 1) until its risk is down again (navsvc/integrity.py)
-    last = rig.gps_inputs()[-1]
-    assert rig.daemon.estimator.last_outcome == "accepted" and rig.error_m(last) < 1.0
-    assert last.fix_type == 3 or rig.daemon.estimator.integrity.risk > rig.config.gps_input.max_integrity_risk
+    # tracking resumes at the right place; after three misses in a row the integrity monitor may hold the first
+    # fixes back (fix_type 1) until tight-gate fixes have brought its risk down again (navsvc/integrity.py)
+    assert rig.daemon.estimator.last_outcome == "accepted" and rig.error_m(rig.gps_inputs()[-1]) < 1.0
+    for k in range(1, 6):
+        if rig.gps_inputs()[-1].fix_type == 3:
+            break
+        t = 5_000_000 + 1_000_000 * k
+        rig.ap.state(t, yaw_deg=heading_deg)
+        assert rig.wait_telemetry(t)
+        rig.push(image, t, name=f"heading-350-{k}")
+        assert wait_for(lambda: len(rig.gps_inputs()) == 2 + k, 3.0)
+    assert rig.gps_inputs()[-1].fix_type == 3 and rig.error_m(rig.gps_inputs()[-1]) < 1.0
 
 
 @pytest.mark.timeout(60)

@@ -36,8 +36,8 @@ class _Recorder:
 
 def _published(estimate: Estimate, **gps_input) -> dict[str, object]:
     base = NavConfig()
-    cfg = dataclasses.replace(base, outputs=dataclasses.replace(base.outputs, enabled=["gps_input", "hil_gps",
-                                                                                     "odometry"]),
+    cfg = dataclasses.replace(base, outputs=dataclasses.replace(base.outputs, enabled=[
+                                  "gps_input", "hil_gps", "odometry", "vision_position_estimate"]),
                               gps_input=dataclasses.replace(base.gps_input, **gps_input))
     rec = _Recorder()
     tel = Telemetry(estimate.t_us, 0.0, 0.0, 0.0, 30.0, 280.0)
@@ -69,6 +69,7 @@ UNTRUSTWORTHY = {
 def test_an_untrustworthy_estimate_is_never_sent_as_a_good_fix(condition):
     out = _published(_estimate(**UNTRUSTWORTHY[condition]))
     assert out["odometry"].quality <= 0
+    assert "vision_position_estimate" not in out  # no quality field: an untrusted pose is not sent at all
     if not UNTRUSTWORTHY[condition].get("propagated"):  # predictions only go to the local-position outputs
         assert out["gps_input"].fix_type < 3 and out["gps_input"].satellites_visible == 0
         assert out["hil_gps"].fix_type < 3
@@ -77,6 +78,7 @@ def test_an_untrustworthy_estimate_is_never_sent_as_a_good_fix(condition):
 def test_a_trustworthy_estimate_is_sent_as_a_good_fix():  # the control: the rule is not "never"
     out = _published(_estimate())
     assert out["gps_input"].fix_type == 3 and out["hil_gps"].fix_type == 3 and out["odometry"].quality == 70
+    assert "vision_position_estimate" in out
     assert _published(_estimate(confidence=0.5), min_confidence_3d=0.6)["odometry"].quality <= 0
 
 

@@ -103,11 +103,11 @@ def test_report_json_metrics_recomputed_from_per_frame(seneca_report):
     sig = np.array([r["sigma_m"] for r in fixed])
     for k in (1, 2, 3):
         assert data["sigma_calibration"]["within_sigma"][str(k)] == pytest.approx(np.mean(errors <= k * sig))
-    lat = np.array([r["latency_ms"] for r in fixed])
+    lat = np.array([r["latency_ms"] for r in rows if r["latency_ms"] is not None])  # every message, fix or not
     assert np.all(lat > 0) and np.all(lat < 1000 * data["wall_s"])
     assert data["latency_ms"]["p50"] == pytest.approx(np.percentile(lat, 50))
     assert data["latency_ms"]["p95"] == pytest.approx(np.percentile(lat, 95))
-    assert data["latency_ms"]["n"] == len(fixed)
+    assert data["latency_ms"]["n"] == len(lat) >= len(fixed)
     assert data["rds_mean"] is None  # the Seneca CSV has no label windows
     assert [r["t_s"] for r in rows] == sorted(r["t_s"] for r in rows) and rows[1]["t_s"] == 6.0  # CSV times
     # the fields that were there before are still there
