@@ -58,8 +58,8 @@ def cross_correlate(search: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
         hp, wp = padded.shape[-2:]
         # 3-D (B*C, H, W) transforms: on CPU the same rfft2 over a 4-D (B, C, H, W) tensor took ~6x longer
         # (2.8 vs 0.46 ms for 64 x 120 x 120 on this project's 2-core machine)
-        spec_s = torch.fft.rfft2(padded.reshape(b * c, hp, wp))
-        spec_k = torch.fft.rfft2(kernel.float().reshape(b * c, kh, kw), s=(hp, wp))
+        spec_s = torch.fft.rfft2(padded.reshape(b * c, hp, wp).contiguous())
+        spec_k = torch.fft.rfft2(kernel.float().reshape(b * c, kh, kw).contiguous(), s=(hp, wp))
         spec = (spec_s * torch.conj(spec_k)).reshape(b, c, hp, spec_s.shape[-1]).sum(dim=1)
         full = torch.fft.irfft2(spec, s=(hp, wp)).unsqueeze(1)
         return full[..., : hp - kh + 1, : wp - kw + 1]
