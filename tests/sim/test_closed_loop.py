@@ -185,3 +185,17 @@ def test_at_the_default_ekf3_checks_no_fix_is_accepted_and_the_loop_is_dead_reck
     assert report.fixes >= 10 and report.accepted_fixes == 0 and c["fixes_used"] == 0 and c["fixes_gated"] == 0
     assert math.isclose(c["navsvc"]["max_drift_m"], c["dead_reckoning"]["max_drift_m"], abs_tol=1e-9)
     assert not c["navsvc"]["within_corridor"]
+
+
+@pytest.mark.timeout(180)
+def test_the_whole_embedded_flight_stays_in_the_corridor_with_navsvc_and_leaves_it_without():
+    """Issue 7's closed loop on the whole embedded flight, under a velocity-bias drift (0.3 m/s, no random walk)
+    and EKF3's hAcc check scaled to accept navsvc's honest sigmas. Under the default model (plus a 0.02 m/s/sqrt(s)
+    walk) the corridor is not held (README: 23.9 m), because of the flight's 73 s gap between two photos."""
+    report = replay(FolderCsvSequence(SENECA), ORTHO, localizer="ncc",
+                    autopilot_params={"EK3_CHECK_SCALE": 1000, "EK3_GPS_CHECK": 29},
+                    closed_loop=ClosedLoopConfig(random_walk_mps_per_sqrt_s=0.0))
+    c = report.closed_loop
+    assert report.accepted_fixes >= 60 and c["fixes_used"] + c["fixes_gated"] == report.accepted_fixes
+    assert c["navsvc"]["within_corridor"] and c["navsvc"]["max_drift_m"] < 20.0
+    assert not c["dead_reckoning"]["within_corridor"] and c["dead_reckoning"]["max_drift_m"] > 100.0
