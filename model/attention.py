@@ -18,7 +18,33 @@ import torch.nn.functional as F
 from torch import nn
 
 from model.errors import ConfigError
-from model.tokens import Size, combine_tokens, map_to_tokens, split_tokens, tokens_to_map
+from model.tokens import (Size, combine_tokens, map_to_tokens, patch_conv_weight, split_tokens, tokens_to_map,
+                          tokens_to_patches)
+
+
+class SpatialReduction(nn.Conv2d):
+    """Twins' spatial-reduction conv (``kernel = stride = sr``, ``dim -> dim``) over several views' tokens.
+
+    Over non-overlapping patches the conv is one matrix product, so every view's patches go through one GEMM
+    with the conv weight permuted to ``(out, sr, sr, in)`` — the same arithmetic as the conv applied to each
+    view's map, without a convolution call (and its layout reorders) per view. A map not divisible by ``sr``
+    goes through the conv itself (which drops the last rows/cols). Parameters are the conv's (``weight``,
+    ``bias``), so checkpoints and MAC counters see an ordinary ``nn.Conv2d``.
+
+    Forward: ``views`` ``[(B, h*w, C), ...]`` with their ``sizes`` -> ``(B, sum (h/sr)*(w/sr), C)`` in view order.
+    """
+
+    def __init__(self, dim: int, sr_ratio: int) -> None:
+        super().__init__(dim, dim, kernel_size=sr_ratio, stride=sr_ratio)
+        self.sr_ratio = sr_ratio
+
+    def forward(self, views: Sequence[torch.Tensor], sizes: Sequence[Size]) -> torch.Tensor:  # type: ignore[override]
+        r = self.sr_ratio
+        if any(h % r or w % r for h, w in sizes):
+            maps = [self._conv_forward(tokens_to_map(v, s), self.weight, self.bias) for v, s in zip(views, sizes)]
+            return combine_tokens([map_to_tokens(m) for m in maps])
+        patches = combine_tokens([tokens_to_patches(v, s, r) for v, s in zip(views, sizes)])
+        return F.linear(patches, patch_conv_weight(self.weight), self.bias)
 
 
 class SubSampleAttention(nn.Module):
@@ -60,21 +86,20 @@ class SubSampleAttention(nn.Module):
         self.proj = nn.Linear(dim, dim)
         self.proj_drop = nn.Dropout(proj_drop)
         self.sr_ratio = sr_ratio
-        self.sr: nn.Conv2d | None
+        self.sr: SpatialReduction | None
         self.norm: nn.LayerNorm | None
         if sr_ratio > 1:
-            self.sr = nn.Conv2d(dim, dim, kernel_size=sr_ratio, stride=sr_ratio)
+            self.sr = SpatialReduction(dim, sr_ratio)
             self.norm = nn.LayerNorm(dim)  # timm/authors: default eps (1e-5) here
         else:
             self.sr = None
             self.norm = None
 
-    def _reduce(self, x: torch.Tensor, size: Size) -> torch.Tensor:
-        """One view's tokens ``(B, h*w, C)`` -> reduced tokens ``(B, h'*w', C)``."""
+    def _reduce(self, views: Sequence[torch.Tensor], sizes: Sequence[Size]) -> torch.Tensor:
+        """Per-view tokens ``[(B, h*w, C), ...]`` -> the reduced tokens of all views, in view order."""
         if self.sr is None:
-            return x
-        x = map_to_tokens(self.sr(tokens_to_map(x, size)))
-        return self.norm(x)
+            return combine_tokens(views)
+        return self.norm(self.sr(views, sizes))
 
     def _heads(self, x: torch.Tensor) -> torch.Tensor:
         b, n, _ = x.shape
@@ -83,9 +108,8 @@ class SubSampleAttention(nn.Module):
     def forward(self, x: torch.Tensor, sizes: Sequence[Size]) -> torch.Tensor:
         b, n, c = x.shape
         views = split_tokens(x, sizes)
-        reduced = [self._reduce(v, s) for v, s in zip(views, sizes)]
-        kv_counts = [r.shape[1] for r in reduced]
-        kv = self.kv(combine_tokens(reduced)).reshape(b, -1, 2, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4)
+        kv_counts = [(h // self.sr_ratio) * (w // self.sr_ratio) for h, w in sizes]
+        kv = self.kv(self._reduce(views, sizes)).reshape(b, -1, 2, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4)
         k, v = kv.unbind(0)  # (B, heads, N_kv, head_dim)
         q = self._heads(self.q(x))
         q_views = torch.split(q, [h * w for h, w in sizes], dim=2)

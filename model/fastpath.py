@@ -8,19 +8,22 @@ A path wraps a network in eval mode and returns a function ``(uav, sat) -> FPIOu
 | ``fp32`` | the network as trained, float32, eager (the baseline) |
 | ``bf16`` | bf16 autocast around (a copy of) the float32 network (matmuls and convolutions in bf16) |
 | ``bf16_cl`` | the weights themselves in bf16 and channels-last activations: no per-call casts, oneDNN's fast layouts |
-| ``compile`` | ``bf16_cl`` compiled by ``torch.compile`` (Inductor) with weight freezing: fused elementwise ops and |
-|  | prepacked oneDNN weights. The first call compiles (tens of seconds; Inductor's on-disk cache shortens later |
-|  | starts); it needs a C++ compiler |
+| ``compile`` | ``bf16`` (autocast, so the same numerics) compiled by ``torch.compile`` (Inductor) with weight |
+|  | freezing: bf16 weights prepacked for oneDNN, casts and elementwise ops fused into the neighbouring kernels. |
+|  | The first call compiles (tens of seconds; Inductor's on-disk cache shortens later starts); it needs a C++ |
+|  | compiler |
 
 In every bf16 path the first patch embedding (the 4x4 convolution that reads the images, and its norm) stays in
 float32: rounding the input pixels themselves to bf16's 8-bit mantissa is what moved post-processed heatmap peaks
 by more than 1 px on 5-10 % of the Seneca pairs (measured with the shipped weights; with that layer in float32 the
 share within 1 px was 99.2 % on the same pairs for ``bf16``, 97.5 % for ``bf16_cl``, whose residual stream and
-norms are bf16 too). The correlation and the NCC statistics run in float32 in every
-path (see :mod:`model.heads`). :func:`auto_path` picks
-``bf16`` on CPUs with fast bf16 (and on CUDA) — the fastest path that keeps the shipped weights' post-processed
-peak within 1 px of float32 on >= 99 % of pairs (``make bench``'s accuracy guard) — else ``fp32``. ``bf16_cl`` and
-``compile`` are faster and chosen explicitly (``[localizer.options] path``).
+norms are bf16 too). ``compile`` keeps autocast's float32 residual stream and norms: on this project's 2-core machine
+it ran as fast as ``torch.compile`` of ``bf16_cl`` (56.8 vs 56.0 ms, interleaved runs) with ``bf16``'s numerics.
+The correlation and the NCC statistics run in float32 in every path (see :mod:`model.heads`). :func:`auto_path`
+picks ``bf16`` on CPUs with fast bf16 (and on CUDA) — it keeps the shipped weights' post-processed peak within 1 px
+of float32 on >= 99 % of pairs (``make bench``'s accuracy guard) and starts at once — else ``fp32``. ``compile``
+(the fastest, same guard, but tens of seconds of compilation at start) and ``bf16_cl`` are chosen explicitly
+(``[localizer.options] path``).
 """
 
 from __future__ import annotations
@@ -133,18 +136,32 @@ def make_runner(net: nn.Module, path: str = "auto", device: torch.device | str |
             with torch.autocast(dev.type, dtype=torch.bfloat16):
                 return _float_out(base(uav.to(dev), sat.to(dev)))
         return run_autocast
+    if path == "compile":
+        return _compiled_autocast(net, dev)
     fast = copy.deepcopy(net).to(dev).to(torch.bfloat16).to(memory_format=torch.channels_last)
     fast = _input_layer_fp32(fast, torch.bfloat16)
-    fn: Callable = fast
-    if path == "compile":
-        import torch._inductor.config as inductor_config
-
-        inductor_config.freezing = True
-        fn = torch.compile(fast, dynamic=False)
 
     def run_bf16(uav: torch.Tensor, sat: torch.Tensor) -> FPIOutput:
         with torch.no_grad():
             u = uav.to(dev).contiguous(memory_format=torch.channels_last)  # float32: the input layer is float32
             s = sat.to(dev).contiguous(memory_format=torch.channels_last)
-            return _float_out(fn(u, s))
+            return _float_out(fast(u, s))
     return run_bf16
+
+
+def _compiled_autocast(net: nn.Module, dev: torch.device) -> Runner:
+    """``torch.compile`` (Inductor, frozen weights) of the ``bf16`` autocast path on a copy of ``net``."""
+    import torch._inductor.config as inductor_config
+
+    inductor_config.freezing = True  # weights become constants: cast to bf16 and prepacked once
+    base = _input_layer_fp32(copy.deepcopy(net).to(dev), None)
+
+    def forward(uav: torch.Tensor, sat: torch.Tensor) -> FPIOutput:
+        with torch.autocast(dev.type, dtype=torch.bfloat16):
+            return base(uav, sat)
+    compiled = torch.compile(forward, dynamic=False)
+
+    def run_compiled(uav: torch.Tensor, sat: torch.Tensor) -> FPIOutput:
+        with torch.no_grad():
+            return _float_out(compiled(uav.to(dev), sat.to(dev)))
+    return run_compiled

@@ -34,6 +34,36 @@ def direct_correlation() -> Iterator[None]:
         _DIRECT.on = prev
 
 
+def _check_pair(search: torch.Tensor, kernel: torch.Tensor) -> None:
+    if search.ndim != 4 or kernel.ndim != 4:
+        raise InputShapeError("cross_correlate needs 4-D search and kernel maps")
+    if kernel.shape[0] != search.shape[0] or kernel.shape[1] != search.shape[1]:
+        raise InputShapeError(f"kernel {tuple(kernel.shape)} does not fit search {tuple(search.shape)}")
+
+
+def _padded_spectrum(search: torch.Tensor, kh: int, kw: int) -> tuple[torch.Tensor, tuple[int, int]]:
+    """rfft2 of ``search`` (float32 ``(B, C, H, W)``) zero-padded by ``kh//2`` / ``kw//2`` on each side, as
+    ``(B*C, Hp, Wp//2+1)``, and ``(Hp, Wp)``.
+
+    The map is made NCHW-contiguous first: the transforms run over 3-D ``(B*C, H, W)`` tensors (on CPU a 4-D or
+    channels-last input made the same rfft2 several times slower: 2.8 vs 0.46 ms for 64 x 120 x 120 on this
+    project's 2-core machine)."""
+    b, c, h, w = search.shape
+    ph, pw = kh // 2, kw // 2
+    padded = F.pad(search.contiguous(), (pw, pw, ph, ph))
+    hp, wp = h + 2 * ph, w + 2 * pw
+    return torch.fft.rfft2(padded.reshape(b * c, hp, wp)), (hp, wp)
+
+
+def _correlate_spectra(spec_s: torch.Tensor, spec_k: torch.Tensor, b: int, hp_wp: tuple[int, int], kh: int,
+                       kw: int) -> torch.Tensor:
+    """Valid part of the channel-summed circular correlation of two spectra ``(B*C, Hp, Wf)`` -> ``(B, 1, h, w)``."""
+    hp, wp = hp_wp
+    spec = (spec_s * torch.conj(spec_k)).reshape(b, -1, hp, spec_s.shape[-1]).sum(dim=1)
+    full = torch.fft.irfft2(spec, s=(hp, wp)).unsqueeze(1)
+    return full[..., : hp - kh + 1, : wp - kw + 1]
+
+
 def cross_correlate(search: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
     """SiamFC per-sample cross-correlation summed over channels.
 
@@ -43,32 +73,44 @@ def cross_correlate(search: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
     Computed by FFT in float32 (the grouped-convolution backward with a per-sample 24x24 kernel is two orders of
     magnitude slower on CPU); :func:`direct_correlation` selects the grouped convolution, e.g. for MAC counting.
     """
-    if search.ndim != 4 or kernel.ndim != 4:
-        raise InputShapeError("cross_correlate needs 4-D search and kernel maps")
+    _check_pair(search, kernel)
     b, c, h, w = search.shape
-    if kernel.shape[0] != b or kernel.shape[1] != c:
-        raise InputShapeError(f"kernel {tuple(kernel.shape)} does not fit search {tuple(search.shape)}")
     kh, kw = kernel.shape[-2:]
     if getattr(_DIRECT, "on", False):
         out = F.conv2d(search.reshape(1, b * c, h, w), kernel, groups=b, padding=(kh // 2, kw // 2))
         return out.reshape(b, 1, out.shape[-2], out.shape[-1])
+    return _fft_correlate(search, kernel)
+
+
+@torch.compiler.disable
+def _fft_correlate(search: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
+    """The FFT form of :func:`cross_correlate`, always run eagerly: inside a ``torch.compile`` graph the same
+    transforms took ~5x longer (1.9 vs 0.4 ms per rfft2 of 64 x 120 x 120 on this project's 2-core machine)."""
+    b, c = search.shape[:2]
+    kh, kw = kernel.shape[-2:]
     with torch.autocast(device_type=search.device.type, enabled=False):
-        ph, pw = kh // 2, kw // 2
-        padded = F.pad(search.float(), (pw, pw, ph, ph))
-        hp, wp = padded.shape[-2:]
-        # 3-D (B*C, H, W) transforms: on CPU the same rfft2 over a 4-D (B, C, H, W) tensor took ~6x longer
-        # (2.8 vs 0.46 ms for 64 x 120 x 120 on this project's 2-core machine)
-        spec_s = torch.fft.rfft2(padded.reshape(b * c, hp, wp).contiguous())
-        spec_k = torch.fft.rfft2(kernel.float().reshape(b * c, kh, kw).contiguous(), s=(hp, wp))
-        spec = (spec_s * torch.conj(spec_k)).reshape(b, c, hp, spec_s.shape[-1]).sum(dim=1)
-        full = torch.fft.irfft2(spec, s=(hp, wp)).unsqueeze(1)
-        return full[..., : hp - kh + 1, : wp - kw + 1]
+        # NCHW before the cast: a channels-last bf16 map transposes several times faster than its float32 copy
+        spec_s, hp_wp = _padded_spectrum(search.contiguous().float(), kh, kw)
+        spec_k = torch.fft.rfft2(kernel.float().reshape(b * c, kh, kw).contiguous(), s=hp_wp)
+        return _correlate_spectra(spec_s, spec_k, b, hp_wp, kh, kw)
 
 
 def _box_mean(x: torch.Tensor, kh: int, kw: int) -> torch.Tensor:
-    """Mean over a kh x kw box (zero padding counted, stride 1), as two separable 1-D pools."""
+    """Mean over a kh x kw box (zero padding counted, stride 1), as two separable 1-D pools, in channels-last
+    memory order when ``x`` has several channels (CPU average pooling over NCHW maps was ~7x slower)."""
+    if x.shape[1] > 1:
+        x = x.contiguous(memory_format=torch.channels_last)
     x = F.avg_pool2d(x, (kh, 1), stride=1, padding=(kh // 2, 0))
     return F.avg_pool2d(x, (1, kw), stride=1, padding=(0, kw // 2))
+
+
+def _ncc_from_moments(num: torch.Tensor, mean_sq: torch.Tensor, sq_mean: torch.Tensor, kc: torch.Tensor, n: int,
+                      eps: float) -> torch.Tensor:
+    # floor the variance relative to the energy so flat regions cannot blow the ratio up
+    var = torch.maximum(mean_sq - sq_mean, 1e-3 * mean_sq).clamp_min(0.0) * n
+    k_norm = kc.flatten(1).norm(dim=1).view(-1, 1, 1, 1)
+    # Cauchy-Schwarz bounds the exact value to [-1, 1]; rounding can step outside
+    return (num / (k_norm * var.add(eps).sqrt() + eps)).clamp(-1.0, 1.0)
 
 
 def normalized_cross_correlate(search: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
@@ -77,20 +119,19 @@ def normalized_cross_correlate(search: torch.Tensor, kernel: torch.Tensor, eps: 
     Same shapes and padding as :func:`cross_correlate` (zero padding counts as image content, like the plain
     correlation). The window statistics are box filters over each channel.
     """
+    _check_pair(search, kernel)
     # computed in float32 whatever the autocast: E[x^2] - E[x]^2 cancels catastrophically in bf16/fp16
     with torch.autocast(device_type=search.device.type, enabled=False):
-        search, kernel = search.float(), kernel.float()
+        kernel = kernel.float()
+        b, c = search.shape[:2]
         kh, kw = kernel.shape[-2:]
         n = kh * kw
         kc = kernel - kernel.mean(dim=(2, 3), keepdim=True)
         num = cross_correlate(search, kc)
+        search = search.float()
         mean_sq = _box_mean(search.pow(2).sum(dim=1, keepdim=True), kh, kw)
         sq_mean = _box_mean(search, kh, kw).pow(2).sum(dim=1, keepdim=True)
-        # floor the variance relative to the energy so flat regions cannot blow the ratio up
-        var = torch.maximum(mean_sq - sq_mean, 1e-3 * mean_sq).clamp_min(0.0) * n
-        k_norm = kc.flatten(1).norm(dim=1).view(-1, 1, 1, 1)
-        # Cauchy-Schwarz bounds the exact value to [-1, 1]; rounding can step outside
-        return (num / (k_norm * var.add(eps).sqrt() + eps)).clamp(-1.0, 1.0)
+        return _ncc_from_moments(num, mean_sq, sq_mean, kc, n, eps)
 
 
 def upsample_to(x: torch.Tensor, size: Size) -> torch.Tensor:

@@ -22,12 +22,35 @@ def map_to_tokens(x: torch.Tensor) -> torch.Tensor:
 
 
 def tokens_to_map(x: torch.Tensor, size: Size) -> torch.Tensor:
-    """``(B, H*W, C)`` tokens -> ``(B, C, H, W)`` map (contiguous)."""
+    """``(B, H*W, C)`` tokens -> ``(B, C, H, W)`` map: a view in channels-last memory order (no copy), which
+    convolutions take as it is (oneDNN's fast layout); call ``.contiguous()`` where NCHW memory is needed."""
     b, n, c = x.shape
     h, w = size
     if n != h * w:
         raise InputShapeError(f"{n} tokens do not form a {h}x{w} map")
-    return x.transpose(1, 2).reshape(b, c, h, w).contiguous()
+    return x.transpose(1, 2).unflatten(2, (h, w))
+
+
+def tokens_to_patches(x: torch.Tensor, size: Size, patch: int) -> torch.Tensor:
+    """``(B, H*W, C)`` tokens of an ``H x W`` map -> ``(B, H/p * W/p, p*p*C)``: each non-overlapping ``p x p``
+    patch (row-major over patches) flattened as ``(row in patch, col in patch, channel)``.
+
+    A convolution with ``kernel = stride = p`` is then one matrix product with its weight permuted to
+    ``(out, p, p, in)`` — see :func:`patch_conv_weight`.
+    """
+    b, n, c = x.shape
+    h, w = size
+    if n != h * w:
+        raise InputShapeError(f"{n} tokens do not form a {h}x{w} map")
+    if h % patch or w % patch:
+        raise InputShapeError(f"map {h}x{w} is not divisible by the patch size {patch}")
+    x = x.reshape(b, h // patch, patch, w // patch, patch, c).permute(0, 1, 3, 2, 4, 5)
+    return x.reshape(b, (h // patch) * (w // patch), patch * patch * c)
+
+
+def patch_conv_weight(weight: torch.Tensor) -> torch.Tensor:
+    """Conv weight ``(out, in, p, p)`` -> linear weight ``(out, p*p*in)`` for :func:`tokens_to_patches`."""
+    return weight.permute(0, 2, 3, 1).flatten(1)
 
 
 def combine_tokens(views: Sequence[torch.Tensor]) -> torch.Tensor:

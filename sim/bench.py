@@ -126,7 +126,7 @@ def bench_guard(workdir: Path, quick: bool) -> dict[str, Any]:
         code = ("import json, sys, torch\n"
                 "torch.set_num_threads(2)\n"
                 "from navsvc.evaluation.guard import check_fast_paths\n"
-                f"rs = check_fast_paths({str(root)!r}, ['auto', 'bf16_cl'])\n"
+                f"rs = check_fast_paths({str(root)!r}, ['auto', 'bf16_cl', 'compile'])\n"
                 "print(json.dumps([r.as_dict() for r in rs]))\n")
         out = _run([sys.executable, "-c", code])
         for i, row in enumerate(json.loads(out.strip().splitlines()[-1])):

@@ -1,9 +1,11 @@
 import pytest
 import torch
+import torch.nn.functional as F
 
 from model import create_model
 from model.attention import SubSampleAttention
-from model.tokens import combine_tokens, map_to_tokens, split_tokens, tokens_to_map
+from model.errors import InputShapeError
+from model.tokens import combine_tokens, map_to_tokens, split_tokens, tokens_to_map, tokens_to_patches
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -45,7 +47,8 @@ def test_single_view_attention_is_plain_global_subsample_attention():
         y = attn(x, [(8, 8)])
         # reference: timm's GlobalSubSampleAttn written out
         q = attn.q(x).reshape(1, 64, 2, 8).permute(0, 2, 1, 3)
-        red = attn.norm(map_to_tokens(attn.sr(tokens_to_map(x, (8, 8)))))
+        sr = attn.sr
+        red = attn.norm(map_to_tokens(F.conv2d(tokens_to_map(x, (8, 8)), sr.weight, sr.bias, stride=sr.stride)))
         k, v = attn.kv(red).reshape(1, -1, 2, 2, 8).permute(2, 0, 3, 1, 4)
         ref = ((q @ k.transpose(-2, -1)) * 8 ** -0.5).softmax(-1) @ v
         ref = attn.proj(ref.transpose(1, 2).reshape(1, 64, 16))
@@ -88,3 +91,30 @@ def test_osfpi_s_localises_an_exact_crop_at_initialisation():
     pred = postprocess(out.cls, None)
     gt = torch.tensor([[r - 0.5, c - 0.5] for r, c in zip(rows, cols)])
     assert (pred.rc - gt).abs().max() <= 6.0
+
+
+def test_spatial_reduction_over_all_views_equals_the_conv_on_each_view():
+    """One GEMM over every view's patches is the reduction conv applied to each map (fp32, random weights),
+    and a map the ratio does not divide goes through the conv itself (dropping its last rows/cols)."""
+    g = torch.Generator().manual_seed(3)
+    attn = SubSampleAttention(16, 2, sr_ratio=4).eval()
+    sr = attn.sr
+    for sizes in ([(8, 8), (16, 12)], [(6, 9), (16, 16)]):
+        views = [torch.randn(2, h * w, 16, generator=g) for h, w in sizes]
+        with torch.no_grad():
+            got = sr(views, sizes)
+            ref = combine_tokens([map_to_tokens(F.conv2d(tokens_to_map(v, s), sr.weight, sr.bias, stride=4))
+                                  for v, s in zip(views, sizes)])
+        assert got.shape == ref.shape
+        torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-5)
+
+
+def test_tokens_to_patches_refuses_a_map_the_patch_does_not_divide():
+    with pytest.raises(InputShapeError, match="6x9"):
+        tokens_to_patches(torch.zeros(1, 54, 4), (6, 9), 4)
+
+
+def test_tokens_to_map_is_a_channels_last_view():
+    x = torch.randn(2, 12, 5)
+    m = tokens_to_map(x, (3, 4))
+    assert m.data_ptr() == x.data_ptr() and m.is_contiguous(memory_format=torch.channels_last)
