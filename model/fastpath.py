@@ -38,6 +38,7 @@ from torch import nn
 
 from model.base import FPIOutput
 from model.errors import ConfigError
+from model.heads import keep_fft_out_of_compiled_graphs
 
 log = logging.getLogger(__name__)
 
@@ -154,6 +155,7 @@ def _compiled_autocast(net: nn.Module, dev: torch.device) -> Runner:
     import torch._inductor.config as inductor_config
 
     inductor_config.freezing = True  # weights become constants: cast to bf16 and prepacked once
+    keep_fft_out_of_compiled_graphs()
     base = _input_layer_fp32(copy.deepcopy(net).to(dev), None)
 
     def forward(uav: torch.Tensor, sat: torch.Tensor) -> FPIOutput:

@@ -79,13 +79,11 @@ def cross_correlate(search: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
     if getattr(_DIRECT, "on", False):
         out = F.conv2d(search.reshape(1, b * c, h, w), kernel, groups=b, padding=(kh // 2, kw // 2))
         return out.reshape(b, 1, out.shape[-2], out.shape[-1])
-    return _fft_correlate(search, kernel)
+    return _fft_impl(search, kernel)
 
 
-@torch.compiler.disable
 def _fft_correlate(search: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
-    """The FFT form of :func:`cross_correlate`, always run eagerly: inside a ``torch.compile`` graph the same
-    transforms took ~5x longer (1.9 vs 0.4 ms per rfft2 of 64 x 120 x 120 on this project's 2-core machine)."""
+    """The FFT form of :func:`cross_correlate`."""
     b, c = search.shape[:2]
     kh, kw = kernel.shape[-2:]
     with torch.autocast(device_type=search.device.type, enabled=False):
@@ -93,6 +91,18 @@ def _fft_correlate(search: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
         spec_s, hp_wp = _padded_spectrum(search.contiguous().float(), kh, kw)
         spec_k = torch.fft.rfft2(kernel.float().reshape(b * c, kh, kw).contiguous(), s=hp_wp)
         return _correlate_spectra(spec_s, spec_k, b, hp_wp, kh, kw)
+
+
+_fft_impl = _fft_correlate
+
+
+def keep_fft_out_of_compiled_graphs() -> None:
+    """Make the FFT correlation a graph break under ``torch.compile``, so it runs eagerly: inside an Inductor
+    graph the same transforms took ~5x longer (1.9 vs 0.4 ms per rfft2 of 64 x 120 x 120 on this project's 2-core
+    machine). Called by :mod:`model.fastpath` before it compiles; not at import, because ``torch.compiler.disable``
+    loads TorchDynamo (~70 MB of resident memory in every process that imports the model)."""
+    global _fft_impl
+    _fft_impl = torch.compiler.disable(_fft_correlate)
 
 
 def _box_mean(x: torch.Tensor, kh: int, kw: int) -> torch.Tensor:

@@ -8,7 +8,7 @@ import torch
 from model import create_model, postprocess
 from model.errors import ConfigError
 from model.export import ExportError, export, run_exported
-from model.fastpath import PATHS, auto_path, bf16_supported, make_runner
+from model.fastpath import PATHS, auto_path, bf16_supported, compiler_available, make_runner
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -34,7 +34,8 @@ def test_fp32_runner_is_the_network(tiny):
     assert torch.equal(out.cls, ref.cls) and torch.equal(out.offset, ref.offset)
 
 
-@pytest.mark.parametrize("path", ["bf16", "bf16_cl"])
+@pytest.mark.parametrize("path", ["bf16", "bf16_cl", pytest.param("compile", marks=pytest.mark.skipif(
+    not compiler_available(), reason="torch.compile needs a C++ compiler"))])
 def test_bf16_runners_stay_close_and_leave_the_network_alone(tiny, path):
     uav, sat = _inputs()
     before = {k: v.clone() for k, v in tiny.state_dict().items()}
@@ -46,6 +47,22 @@ def test_bf16_runners_stay_close_and_leave_the_network_alone(tiny, path):
     assert float((out.cls - ref.cls).abs().mean()) < 0.1 * spread
     assert all(torch.equal(v, tiny.state_dict()[k]) for k, v in before.items())
     assert next(tiny.parameters()).dtype == torch.float32
+
+
+@pytest.mark.skipif(not compiler_available(), reason="torch.compile needs a C++ compiler")
+def test_compile_path_has_the_autocast_numerics(tiny):
+    """``compile`` is the ``bf16`` autocast network compiled: its logits sit much closer to ``bf16``'s than to the
+    bf16-residual ``bf16_cl``'s, and the FFT correlation stays outside the compiled graph (a graph break)."""
+    import torch._dynamo.utils as dynamo_utils
+
+    uav, sat = _inputs(2)
+    dynamo_utils.counters.clear()
+    comp = make_runner(tiny, "compile")(uav, sat)
+    breaks = " ".join(dynamo_utils.counters["graph_break"])
+    assert "_fft_correlate" in breaks
+    amp, cl = make_runner(tiny, "bf16")(uav, sat), make_runner(tiny, "bf16_cl")(uav, sat)
+    to_amp = float((comp.cls - amp.cls).abs().mean())
+    assert to_amp < 0.5 * float((cl.cls - amp.cls).abs().mean())
 
 
 def test_unknown_path_is_refused(tiny):
