@@ -1,7 +1,7 @@
 """Model benchmark: the machine's matmul roofline, OS-FPI inference per fast path, training throughput.
 
 ``python -m model.bench [--threads 2] [--runs 30] [--paths fp32,bf16,bf16_cl,compile] [--json OUT]`` prints one
-JSON object:
+JSON object (``--profile PATH`` instead prints where that path's time per frame goes, by operator group):
 - ``roofline``: measured fp32 and bf16 matmul throughput (TFLOP/s; 2048^3 products, best of several) on
   ``--threads`` threads, and the time OS-FPI's arithmetic would take at the bf16 rate (2 FLOP per MAC, every
   matrix product counted: conv/linear layers, attention, correlation);
@@ -112,6 +112,45 @@ def training(batch: int = 8, steps: int = 3, seed: int = 0) -> dict[str, Any]:
     return out
 
 
+_OP_GROUPS = (("linear layers (compiled: GELU fused in)", ("linear", "addmm", "aten::mm", "bmm")),
+              ("GELU (eager paths)", ("aten::gelu",)), ("convolutions", ("convolution",)),
+              ("attention (SDPA)", ("scaled_dot_product",)), ("FFT transforms", ("_fft_",)),
+              ("Inductor kernels", ("graph_", "cpp_fused")))
+
+
+def profile_path(path: str, frames: int = 5, seed: int = 0) -> dict[str, float]:
+    """Self CPU time per frame (ms) of ``path`` on the published ``osfpi`` (random weights, 96/384, batch 1) by
+    operator group (torch.profiler; Inductor's kernels are named only with ``cpp.enable_kernel_profile``, which this
+    sets, so the total runs a little slower than unprofiled)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    if path == "compile":
+        import torch._inductor.config as inductor_config
+
+        inductor_config.cpp.enable_kernel_profile = True
+    torch.manual_seed(seed)
+    run = make_runner(create_model("osfpi").eval(), path)
+    uav, sat = torch.rand(1, 3, 96, 96), torch.rand(1, 3, 384, 384)
+    for _ in range(4):
+        run(uav, sat)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        t0 = time.perf_counter()
+        for _ in range(frames):
+            run(uav, sat)
+        wall_ms = (time.perf_counter() - t0) * 1e3 / frames
+    groups = {name: 0.0 for name, _ in _OP_GROUPS}
+    groups["other"] = 0.0
+    for ev in prof.key_averages():
+        if "Compiled" in ev.key or "Torch-Compiled Region" in ev.key:
+            continue  # wrappers: their self time is the kernels' when kernel profiling is off
+        ms = ev.self_cpu_time_total / 1e3 / frames
+        name = next((g for g, keys in _OP_GROUPS if any(k in ev.key for k in keys)), "other")
+        groups[name] += ms
+    out = {k: round(v, 2) for k, v in groups.items()}
+    out["wall_ms_profiled"] = round(wall_ms, 2)
+    return out
+
+
 def run_all(threads: int, runs: int, paths: list[str], train: bool = True) -> dict[str, Any]:
     torch.set_num_threads(threads)
     fp32, bf16 = matmul_tflops(torch.float32), matmul_tflops(torch.bfloat16)
@@ -137,7 +176,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--paths", default=",".join(PATHS), help=f"comma-separated, of {', '.join(PATHS)}")
     p.add_argument("--no-train", action="store_true", help="skip the training-throughput measurement")
     p.add_argument("--json", help="also write the result here")
+    p.add_argument("--profile", metavar="PATH", help="instead: where one path's time per frame goes, by operator group")
     args = p.parse_args(argv)
+    if args.profile:
+        if args.profile not in PATHS:
+            p.error(f"unknown path {args.profile!r}; known: {', '.join(PATHS)}")
+        torch.set_num_threads(args.threads)
+        print(json.dumps({"path": args.profile, "threads": args.threads, "ms_per_frame": profile_path(args.profile)},
+                         indent=2))
+        return 0
     paths = [x for x in args.paths.split(",") if x]
     bad = [x for x in paths if x not in PATHS]
     if bad:
