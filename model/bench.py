@@ -5,8 +5,8 @@ JSON object (``--profile PATH`` instead prints where that path's time per frame 
 - ``roofline``: measured fp32 and bf16 matmul throughput (TFLOP/s; 2048^3 products, best of several) on
   ``--threads`` threads, and the time OS-FPI's arithmetic would take at the bf16 rate (2 FLOP per MAC, every
   matrix product counted: conv/linear layers, attention, correlation);
-- ``inference``: per path, ms per frame at batch 1 (median and p95 of ``--runs`` timed runs after warm-up), the
-  ratio to the bf16 roofline time and the speed-up over ``fp32``; and whether the path's post-processed peak matches
+- ``inference``: per path, ms per frame at batch 1 (median and p95 of ``--runs`` timed runs after warm-up, the paths
+  interleaved in rounds), the ratio to the bf16 roofline time and the speed-up over ``fp32``; and whether the path's post-processed peak matches
   ``fp32``'s within 1 px on random inputs (random weights: a numerical check, not an accuracy claim);
 - ``training``: samples/s of one optimisation step at batch 8 (fp32, and bf16 autocast), at 96/384.
 
@@ -56,28 +56,41 @@ def _time_ms(fn, runs: int, warmup: int = 3) -> list[float]:
     return out
 
 
-def inference(paths: list[str], runs: int, roofline_ms: float, seed: int = 0) -> dict[str, Any]:
+def inference(paths: list[str], runs: int, roofline_ms: float, seed: int = 0, rounds: int = 5) -> dict[str, Any]:
+    """Each path's ms per frame. The paths are timed interleaved — ``rounds`` rounds, each running every path
+    ``runs / rounds`` times in turn — so a drift of the machine's speed during the run (tens of per cent on this
+    project's shared 2-core machine) moves every path alike and the ratios stay comparable."""
     torch.manual_seed(seed)
     net = create_model("osfpi").eval()
     gen = torch.Generator().manual_seed(seed)
     inputs = [(torch.rand(1, 3, 96, 96, generator=gen), torch.rand(1, 3, 384, 384, generator=gen)) for _ in range(8)]
     uav, sat = inputs[0]
     res: dict[str, Any] = {}
-    ref_peaks = None
+    runners: dict[str, Any] = {}
+    first_s: dict[str, float] = {}
     for path in paths:
         if path == "compile" and not compiler_available():
             res[path] = {"skipped": "no C++ compiler"}
             continue
         t0 = time.perf_counter()
-        run = make_runner(net, path)
-        run(uav, sat)  # compiles, for "compile"
-        first_s = time.perf_counter() - t0
-        ts = _time_ms(lambda: run(uav, sat), runs)
+        runners[path] = make_runner(net, path)
+        runners[path](uav, sat)  # compiles, for "compile"
+        first_s[path] = time.perf_counter() - t0
+        for _ in range(3):
+            runners[path](uav, sat)
+    per_round = max(1, -(-runs // rounds))
+    times: dict[str, list[float]] = {p: [] for p in runners}
+    for _ in range(rounds):
+        for path, run in runners.items():
+            times[path] += _time_ms(lambda: run(uav, sat), per_round, warmup=1)
+    ref_peaks = None
+    for path, run in runners.items():
+        ts = times[path]
         peaks = np.array([postprocess(*run(u, s)).rc[0].numpy() for u, s in inputs])
         if path == "fp32":
             ref_peaks = peaks
         row = {"median_ms": round(float(np.median(ts)), 2), "p95_ms": round(float(np.percentile(ts, 95)), 2),
-               "runs": runs, "first_call_s": round(first_s, 2),
+               "runs": len(ts), "first_call_s": round(first_s[path], 2),
                "x_roofline": round(float(np.median(ts)) / roofline_ms, 2)}
         if ref_peaks is not None:
             dev = np.abs(peaks - ref_peaks).max(axis=1)

@@ -118,3 +118,23 @@ def test_tokens_to_map_is_a_channels_last_view():
     x = torch.randn(2, 12, 5)
     m = tokens_to_map(x, (3, 4))
     assert m.data_ptr() == x.data_ptr() and m.is_contiguous(memory_format=torch.channels_last)
+
+
+def test_mix_attention_in_one_masked_call_equals_one_call_per_view():
+    """View i's queries see the keys of views 0..i: the single masked call equals attending view by view."""
+    g = torch.Generator().manual_seed(5)
+    attn = SubSampleAttention(16, 2, sr_ratio=2).eval()
+    sizes = [(4, 4), (8, 8)]
+    x = torch.randn(1, 16 + 64, 16, generator=g)
+    with torch.no_grad():
+        got = attn(x, sizes)
+        views = split_tokens(x, sizes)
+        red = attn.norm(attn.sr(views, sizes))
+        k, v = attn.kv(red).reshape(1, -1, 2, 2, 8).permute(2, 0, 3, 1, 4)
+        q = attn.q(x).reshape(1, 80, 2, 8).permute(0, 2, 1, 3)
+        outs, seen = [], 0
+        for q_i, kv_n in zip(torch.split(q, [16, 64], dim=2), (4, 16)):
+            seen += kv_n
+            outs.append(((q_i @ k[:, :, :seen].transpose(-2, -1)) * 8 ** -0.5).softmax(-1) @ v[:, :, :seen])
+        ref = attn.proj(torch.cat(outs, dim=2).transpose(1, 2).reshape(1, 80, 16))
+    torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-6)
