@@ -24,8 +24,10 @@ from model.tokens import (Size, combine_tokens, map_to_tokens, patch_conv_weight
 
 def _view_causal_mask(query_counts: Sequence[int], key_counts: Sequence[int], device: torch.device) -> torch.Tensor:
     """Boolean ``(sum query_counts, sum key_counts)`` mask, True where a query of view i may see a key of view
-    j <= i. One masked attention call replaces one call per view: same result, and under ``torch.compile`` it ran
-    ~15 % faster per frame for OS-FPI (interleaved runs on this project's 2-core machine; eager paths unchanged)."""
+    j <= i. Under ``torch.compile`` one masked attention call replaces one call per view — the same result, and
+    7-15 % faster per OS-FPI frame in one-process interleaved runs on this project's 2-core machine. Eager code keeps
+    the per-view calls: no faster there, and their bf16 rounding is what the default path's accuracy guard was
+    validated with (the masked call moved 2 of the small guard test's 36 Seneca pairs by more than 1 px)."""
     q_view = torch.cat([torch.full((n,), i, device=device) for i, n in enumerate(query_counts)])
     k_view = torch.cat([torch.full((n,), i, device=device) for i, n in enumerate(key_counts)])
     return k_view[None, :] <= q_view[:, None]
@@ -122,10 +124,17 @@ class SubSampleAttention(nn.Module):
         k, v = kv.unbind(0)  # (B, heads, N_kv, head_dim)
         q = self._heads(self.q(x))
         p = self.attn_drop_p if self.training else 0.0
-        mask = None
-        if len(sizes) > 1:  # view i attends to views 0..i: one call with a block lower-triangular mask
+        if len(sizes) > 1 and torch.compiler.is_compiling():
+            # view i attends to views 0..i: one call with a block lower-triangular mask (see _view_causal_mask)
             mask = _view_causal_mask([h * w for h, w in sizes], kv_counts, x.device)
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=p)
+            out = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=p)
+        else:
+            outs = []
+            seen = 0
+            for i, q_i in enumerate(torch.split(q, [h * w for h, w in sizes], dim=2)):
+                seen += kv_counts[i]  # view i attends to views 0..i
+                outs.append(F.scaled_dot_product_attention(q_i, k[:, :, :seen], v[:, :, :seen], dropout_p=p))
+            out = torch.cat(outs, dim=2) if len(outs) > 1 else outs[0]
         out = out.transpose(1, 2).reshape(b, n, c)
         return self.proj_drop(self.proj(out))
 

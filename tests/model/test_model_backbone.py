@@ -3,7 +3,7 @@ import torch
 import torch.nn.functional as F
 
 from model import create_model
-from model.attention import SubSampleAttention
+from model.attention import SubSampleAttention, _view_causal_mask
 from model.errors import InputShapeError
 from model.tokens import combine_tokens, map_to_tokens, split_tokens, tokens_to_map, tokens_to_patches
 
@@ -121,7 +121,8 @@ def test_tokens_to_map_is_a_channels_last_view():
 
 
 def test_mix_attention_in_one_masked_call_equals_one_call_per_view():
-    """View i's queries see the keys of views 0..i: the single masked call equals attending view by view."""
+    """View i's queries see the keys of views 0..i, in the per-view calls and in the single masked call
+    (the form used under torch.compile)."""
     g = torch.Generator().manual_seed(5)
     attn = SubSampleAttention(16, 2, sr_ratio=2).eval()
     sizes = [(4, 4), (8, 8)]
@@ -137,4 +138,8 @@ def test_mix_attention_in_one_masked_call_equals_one_call_per_view():
             seen += kv_n
             outs.append(((q_i @ k[:, :, :seen].transpose(-2, -1)) * 8 ** -0.5).softmax(-1) @ v[:, :, :seen])
         ref = attn.proj(torch.cat(outs, dim=2).transpose(1, 2).reshape(1, 80, 16))
+        mask = _view_causal_mask([16, 64], [4, 16], x.device)
+        masked = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+        masked = attn.proj(masked.transpose(1, 2).reshape(1, 80, 16))
     torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(masked, ref, rtol=1e-5, atol=1e-6)
