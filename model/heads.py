@@ -42,15 +42,15 @@ def _check_pair(search: torch.Tensor, kernel: torch.Tensor) -> None:
 
 
 def _padded_spectrum(search: torch.Tensor, kh: int, kw: int) -> tuple[torch.Tensor, tuple[int, int]]:
-    """rfft2 of ``search`` (float32 ``(B, C, H, W)``) zero-padded by ``kh//2`` / ``kw//2`` on each side, as
-    ``(B*C, Hp, Wp//2+1)``, and ``(Hp, Wp)``.
+    """rfft2 of ``search`` (float32 NCHW-contiguous ``(B, C, H, W)``) zero-padded by ``kh//2`` / ``kw//2`` on each
+    side, as ``(B*C, Hp, Wp//2+1)``, and ``(Hp, Wp)``.
 
-    The map is made NCHW-contiguous first: the transforms run over 3-D ``(B*C, H, W)`` tensors (on CPU a 4-D or
+    The transforms run over 3-D ``(B*C, H, W)`` tensors (on CPU a 4-D or
     channels-last input made the same rfft2 several times slower: 2.8 vs 0.46 ms for 64 x 120 x 120 on this
     project's 2-core machine)."""
     b, c, h, w = search.shape
     ph, pw = kh // 2, kw // 2
-    padded = F.pad(search.contiguous(), (pw, pw, ph, ph))
+    padded = F.pad(search, (pw, pw, ph, ph))
     hp, wp = h + 2 * ph, w + 2 * pw
     return torch.fft.rfft2(padded.reshape(b * c, hp, wp)), (hp, wp)
 
@@ -77,7 +77,8 @@ def cross_correlate(search: torch.Tensor, kernel: torch.Tensor) -> torch.Tensor:
     b, c, h, w = search.shape
     kh, kw = kernel.shape[-2:]
     if getattr(_DIRECT, "on", False):
-        out = F.conv2d(search.reshape(1, b * c, h, w), kernel, groups=b, padding=(kh // 2, kw // 2))
+        dt = torch.promote_types(search.dtype, kernel.dtype)
+        out = F.conv2d(search.to(dt).reshape(1, b * c, h, w), kernel.to(dt), groups=b, padding=(kh // 2, kw // 2))
         return out.reshape(b, 1, out.shape[-2], out.shape[-1])
     return _fft_impl(search, kernel)
 
@@ -114,15 +115,6 @@ def _box_mean(x: torch.Tensor, kh: int, kw: int) -> torch.Tensor:
     return F.avg_pool2d(x, (1, kw), stride=1, padding=(0, kw // 2))
 
 
-def _ncc_from_moments(num: torch.Tensor, mean_sq: torch.Tensor, sq_mean: torch.Tensor, kc: torch.Tensor, n: int,
-                      eps: float) -> torch.Tensor:
-    # floor the variance relative to the energy so flat regions cannot blow the ratio up
-    var = torch.maximum(mean_sq - sq_mean, 1e-3 * mean_sq).clamp_min(0.0) * n
-    k_norm = kc.flatten(1).norm(dim=1).view(-1, 1, 1, 1)
-    # Cauchy-Schwarz bounds the exact value to [-1, 1]; rounding can step outside
-    return (num / (k_norm * var.add(eps).sqrt() + eps)).clamp(-1.0, 1.0)
-
-
 def normalized_cross_correlate(search: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     """Zero-mean normalised cross-correlation in [-1, 1], per channel centred, summed over channels.
 
@@ -133,15 +125,18 @@ def normalized_cross_correlate(search: torch.Tensor, kernel: torch.Tensor, eps: 
     # computed in float32 whatever the autocast: E[x^2] - E[x]^2 cancels catastrophically in bf16/fp16
     with torch.autocast(device_type=search.device.type, enabled=False):
         kernel = kernel.float()
-        b, c = search.shape[:2]
         kh, kw = kernel.shape[-2:]
         n = kh * kw
         kc = kernel - kernel.mean(dim=(2, 3), keepdim=True)
-        num = cross_correlate(search, kc)
+        num = cross_correlate(search, kc)  # given the map as it is: the FFT path transposes it before the cast
         search = search.float()
         mean_sq = _box_mean(search.pow(2).sum(dim=1, keepdim=True), kh, kw)
         sq_mean = _box_mean(search, kh, kw).pow(2).sum(dim=1, keepdim=True)
-        return _ncc_from_moments(num, mean_sq, sq_mean, kc, n, eps)
+        # floor the variance relative to the energy so flat regions cannot blow the ratio up
+        var = torch.maximum(mean_sq - sq_mean, 1e-3 * mean_sq).clamp_min(0.0) * n
+        k_norm = kc.flatten(1).norm(dim=1).view(-1, 1, 1, 1)
+        # Cauchy-Schwarz bounds the exact value to [-1, 1]; rounding can step outside
+        return (num / (k_norm * var.add(eps).sqrt() + eps)).clamp(-1.0, 1.0)
 
 
 def upsample_to(x: torch.Tensor, size: Size) -> torch.Tensor:
