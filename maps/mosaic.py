@@ -5,7 +5,7 @@ window is a square of ``side_m`` metres in that frame, centred on the requested 
 true north (not grid north) is exactly up at its centre, or the requested heading with ``rotation_deg``. Its
 :class:`GeoTransform` (window pixel (row, col) <-> local ENU <-> WGS84) is exact by construction.
 
-How a crop is read (no GDAL warper, no whole-mosaic read):
+How a crop is read (no GDAL warper; no whole-mosaic read, except of a small map held in memory once):
 1. The window pixel -> source pixel mapping (window affine -> local TM -> source CRS via one pyproj Transformer,
    built once -> inverse source geotransform) is evaluated exactly on a 5 x 5 grid and fitted by an affine. Where
    the fit is off by more than 0.02 output pixels (very large windows in strongly curved projections) the window is
@@ -14,13 +14,17 @@ How a crop is read (no GDAL warper, no whole-mosaic read):
    output is still >= 1.5x coarser, GDAL's box-averaged (``average``) decimation by an integer factor on top of
    it, so the final bilinear step resamples by a factor between 1/sqrt(2) and sqrt(2) (little aliasing or blur). Overviews are read through their own dataset
    handles (exact geotransform per level), opened once and kept.
-3. One rasterio windowed read of the bounding box (RGB + GDAL's mask band) at that level.
+3. One rasterio windowed read of the bounding box (RGB + GDAL's mask band) at that level. A small map (decoded
+   RGB + mask at full resolution at most ``in_memory_mb``) is instead read whole, once per (level, decimation), on
+   first use, and the bounding box is sliced out of that array: the decimation blocks are aligned to the same
+   global grid either way, so the pixels are identical (tested) — but a crop no longer decodes JPEG tiles and
+   box-averages them on every frame (the embedded Seneca map: a 600 m window took 30-60 ms that way).
 4. :func:`maps.resample.warp_affine` (bilinear or nearest, OpenCV) resamples it onto the window grid.
 
 Edge policy: a window partly off the mosaic (or over no-data) is returned filled with zeros plus a validity mask
 and ``valid_fraction``; a window with no valid pixel at all raises :class:`WindowOutsideMapError`.
 
-Cache: the last ``cache_size`` windows (keyed by the exact request) are kept; a repeat returns copies of them.
+Caches: the last ``cache_size`` windows (keyed by the exact request) are kept; a repeat returns copies of them.
 
 Thread safety: one dataset handle per resolution level, all guarded by one lock that is held only while GDAL
 opens or reads; the resampling runs outside it, so concurrent crops overlap their CPU work. The cache has its own
@@ -88,9 +92,11 @@ class Mosaic:
 
     ``source``: one path, or a sequence of paths (same CRS; later files cover earlier ones). Use as a context
     manager or call :meth:`close`. ``cache_size``: windows kept for repeated requests (0 disables).
+    ``in_memory_mb``: a map whose full-resolution RGB + mask decode to at most this many MB is held in memory, read
+    whole once per resolution level used (0 disables: every crop reads its bounding box from the file).
     """
 
-    def __init__(self, source: PathLike | Sequence[PathLike], *, cache_size: int = 16):
+    def __init__(self, source: PathLike | Sequence[PathLike], *, cache_size: int = 16, in_memory_mb: float = 64.0):
         paths = [Path(source)] if isinstance(source, (str, os.PathLike)) else [Path(p) for p in source]
         if not paths:
             raise MapOpenError("no map files given")
@@ -110,6 +116,10 @@ class Mosaic:
         self._cache_lock = threading.Lock()
         self._cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray, GeoTransform]] = OrderedDict()
         self.cache_size = int(cache_size)
+        if not (isinstance(in_memory_mb, (int, float)) and math.isfinite(in_memory_mb) and in_memory_mb >= 0):
+            raise MapOpenError(f"in_memory_mb must be a number of MB >= 0, got {in_memory_mb!r}")
+        self._in_memory = self._ds.width * self._ds.height * 4 <= in_memory_mb * 1e6
+        self._whole: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}  # (level, k) -> (rgb, mask)
         self._bands = rgb_indexes(self._ds)
         self._all_valid = (self._ds.nodata is None and all(
             flags == [MaskFlags.all_valid] for flags in self._ds.mask_flag_enums))
@@ -155,6 +165,7 @@ class Mosaic:
                     lvl.ds.close()
         with self._cache_lock:
             self._cache.clear()
+        self._whole.clear()
 
     # -- queries ---------------------------------------------------------------------------------------------------
     @property
@@ -239,6 +250,31 @@ class Mosaic:
         return Window(image=image, valid=valid, georef=georef, center_lat_deg=key[0], center_lon_deg=key[1],
                       side_m=key[2], rotation_deg=key[4])
 
+    def _read(self, src, level_index: int, k: int, win: RioWindow) -> tuple[np.ndarray, np.ndarray]:
+        """RGB (3 x h x w) and mask (h x w, 0/255 at ``k`` = 1; GDAL's averaged mask for ``k`` > 1) of ``win``
+        (full pixels of ``src``, offsets and sizes multiples of ``k``) decimated by ``k``. Call with the lock held."""
+        rs = Resampling.average if k > 1 else Resampling.nearest
+        if not self._in_memory:
+            return self._read_window(src, k, win, rs)
+        whole = self._whole.get((level_index, k))
+        if whole is None:
+            full = RioWindow(0, 0, src.width // k * k, src.height // k * k)
+            rgb, mask = self._read_window(src, k, full, rs)
+            rgb.flags.writeable = mask.flags.writeable = False
+            whole = self._whole[(level_index, k)] = (rgb, mask)
+            log.debug("%s: level %d decimated by %d held in memory (%.1f MB)", self.label, level_index, k,
+                      (rgb.nbytes + mask.nbytes) / 1e6)
+        r0, c0 = int(win.row_off) // k, int(win.col_off) // k
+        r1, c1 = r0 + int(win.height) // k, c0 + int(win.width) // k
+        return whole[0][:, r0:r1, c0:c1], whole[1][r0:r1, c0:c1]
+
+    def _read_window(self, src, k: int, win: RioWindow, rs: Resampling) -> tuple[np.ndarray, np.ndarray]:
+        shape = (int(win.height) // k, int(win.width) // k)
+        rgb = src.read(self._bands, window=win, out_shape=(3, *shape), resampling=rs)
+        if self._all_valid:  # no mask band and no nodata: GDAL's mask would be all 255 anyway
+            return rgb, np.full(shape, 255, np.uint8)
+        return rgb, src.dataset_mask(window=win, out_shape=shape, resampling=rs)
+
     def _to_src_px(self, affine: Affine, cols: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Output pixel (col, row) -> full-resolution source pixel (col, row), exactly (through pyproj)."""
         east, north = affine * (cols, rows)
@@ -277,6 +313,7 @@ class Mosaic:
         # then an integer box-average decimation when even the coarsest level is much finer than the output
         fits = [lvl for lvl in self._levels if lvl.factor <= scale * math.sqrt(2)]
         level = max(fits, key=lambda lv: lv.factor) if fits else self._levels[0]
+        level_index = self._levels.index(level)
         k = max(1, int(round(scale / level.factor)))
         with self._lock:
             try:
@@ -292,14 +329,7 @@ class Mosaic:
                 w, h = (c_hi - c_lo) // k * k, (r_hi - r_lo) // k * k
                 if w <= 0 or h <= 0:
                     raise WindowOutsideMapError(f"{where} lies entirely outside the map")
-                win = RioWindow(c_lo, r_lo, w, h)
-                shape = (h // k, w // k)
-                rs = Resampling.average if k > 1 else Resampling.nearest
-                rgb = src.read(self._bands, window=win, out_shape=(3, *shape), resampling=rs)
-                if self._all_valid:  # no mask band and no nodata: GDAL's mask would be all 255 anyway
-                    mask = np.full(shape, 255, np.uint8)
-                else:
-                    mask = src.dataset_mask(window=win, out_shape=shape, resampling=rs)
+                rgb, mask = self._read(src, level_index, k, RioWindow(c_lo, r_lo, w, h))
             except RasterioError as exc:
                 raise MapReadError(f"{self.label}: cannot read pixels: {exc}".splitlines()[0][:500]) from exc
         if k > 1:

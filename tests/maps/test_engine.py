@@ -264,3 +264,46 @@ def test_info_reports_extent_resolution_and_footprint(tmp_path):
     vs, vw, vn, ve = info.valid_bounds_latlon_deg
     assert vw == pytest.approx(LON0, abs=2e-5) and ve == pytest.approx(e, abs=1e-6)
     assert "EPSG:2056" in info.summary() and '"width_px": 600' in info.to_json()
+
+
+@pytest.mark.parametrize("overviews", [False, True])
+def test_in_memory_map_gives_the_same_pixels_as_windowed_reads(tmp_path, overviews):
+    """A small map is held in memory (read whole once per level and decimation); its crops are bit-identical to
+    the windowed reads of the file — over a mask, map edges, rotations, overview levels and box decimation."""
+    rng = np.random.default_rng(4)
+    n = 600
+    mask = np.ones((n, n), np.uint8)
+    mask[:, :90] = 0  # a no-data strip on the west side
+    path = write_map(tmp_path / "mem.tif", 32632, res_m=0.5, mask=mask,
+                     background=rng.integers(0, 255, (n, n, 3), dtype=np.uint8), tiled=True, blockxsize=128,
+                     blockysize=128, compress="deflate")
+    if overviews:
+        build_overviews(path)
+    with Mosaic(path, cache_size=0, in_memory_mb=0) as on_file, Mosaic(path, cache_size=0) as in_memory:
+        for i in range(24):
+            e, nm = rng.uniform(-140, 140, 2)
+            lat, lon = offset_latlon(LAT0, LON0, e, nm)
+            side = float(rng.choice([20.0, 60.0, 150.0, 290.0]))
+            px = int(rng.choice([64, 96, 200]))
+            rot = float(rng.choice([0.0, 33.0, -120.0]))
+            try:
+                a = on_file.crop(lat, lon, side, px, rotation_deg=rot)
+            except WindowOutsideMapError:
+                with pytest.raises(WindowOutsideMapError):
+                    in_memory.crop(lat, lon, side, px, rotation_deg=rot)
+                continue
+            b = in_memory.crop(lat, lon, side, px, rotation_deg=rot)
+            assert np.array_equal(a.valid, b.valid), i
+            assert np.array_equal(a.image, b.image), i
+        assert in_memory._whole and not on_file._whole
+        assert any(k > 1 for _, k in in_memory._whole)  # box decimation went through the in-memory arrays
+        assert all(not rgb.flags.writeable for rgb, _ in in_memory._whole.values())
+
+
+def test_in_memory_limit_is_validated_and_respected(tmp_path):
+    path = write_map(tmp_path / "lim.tif", 32632, background=np.full((600, 600, 3), 80, np.uint8))
+    with pytest.raises(MapOpenError, match="in_memory_mb"):
+        Mosaic(path, in_memory_mb=-1)
+    with Mosaic(path, in_memory_mb=1.0) as small_limit:  # 600 x 600 x 4 B = 1.44 MB > 1 MB: stays on file
+        small_limit.crop(LAT0, LON0, 50.0, 64)
+        assert not small_limit._whole
