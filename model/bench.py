@@ -56,10 +56,12 @@ def _time_ms(fn, runs: int, warmup: int = 3) -> list[float]:
     return out
 
 
-def inference(paths: list[str], runs: int, roofline_ms: float, seed: int = 0, rounds: int = 5) -> dict[str, Any]:
-    """Each path's ms per frame. The paths are timed interleaved — ``rounds`` rounds, each running every path
-    ``runs / rounds`` times in turn — so a drift of the machine's speed during the run (tens of per cent on this
-    project's shared 2-core machine) moves every path alike and the ratios stay comparable."""
+def inference(paths: list[str], runs: int, macs: int, seed: int = 0, rounds: int = 5) -> dict[str, Any]:
+    """Each path's ms per frame, and the roofline they are compared with. The paths are timed interleaved —
+    ``rounds`` rounds, each running every path ``runs / rounds`` times in turn and then the fp32 and bf16 matmul
+    probes — so a drift of the machine's speed during the run (tens of per cent on this project's shared 2-core
+    machine) moves every path and the roofline alike, and the ratios stay comparable. The roofline is the median
+    of the rounds' probes; ``2 * macs`` FLOP at that bf16 rate is the roofline time."""
     torch.manual_seed(seed)
     net = create_model("osfpi").eval()
     gen = torch.Generator().manual_seed(seed)
@@ -80,9 +82,18 @@ def inference(paths: list[str], runs: int, roofline_ms: float, seed: int = 0, ro
             runners[path](uav, sat)
     per_round = max(1, -(-runs // rounds))
     times: dict[str, list[float]] = {p: [] for p in runners}
+    probes: dict[str, list[float]] = {"fp32": [], "bf16": []}
     for _ in range(rounds):
         for path, run in runners.items():
             times[path] += _time_ms(lambda: run(uav, sat), per_round, warmup=1)
+        probes["fp32"].append(matmul_tflops(torch.float32, reps=2))
+        probes["bf16"].append(matmul_tflops(torch.bfloat16, reps=4))
+    bf16_tflops = float(np.median(probes["bf16"]))
+    roofline_ms = 2 * macs / (bf16_tflops * 1e12) * 1e3
+    res["roofline"] = {
+        "fp32_tflops": round(float(np.median(probes["fp32"])), 3), "bf16_tflops": round(bf16_tflops, 3),
+        "bf16_tflops_range": [round(min(probes["bf16"]), 3), round(max(probes["bf16"]), 3)],
+        "osfpi_gmac": round(macs / 1e9, 3), "osfpi_bf16_roofline_ms": round(roofline_ms, 2)}
     ref_peaks = None
     for path, run in runners.items():
         ts = times[path]
@@ -166,16 +177,13 @@ def profile_path(path: str, frames: int = 5, seed: int = 0) -> dict[str, float]:
 
 def run_all(threads: int, runs: int, paths: list[str], train: bool = True) -> dict[str, Any]:
     torch.set_num_threads(threads)
-    fp32, bf16 = matmul_tflops(torch.float32), matmul_tflops(torch.bfloat16)
     cx = measure(create_model("osfpi"))
-    macs = cx.macs  # every matrix product, attention and correlation included
-    roofline_ms = 2 * macs / (bf16 * 1e12) * 1e3
+    inf = inference(paths, runs, cx.macs)  # every matrix product, attention and correlation in the MACs
+    roofline = inf.pop("roofline")
+    roofline["osfpi_layer_gmac"] = round(cx.layer_macs / 1e9, 3)
     out: dict[str, Any] = {
         "threads": threads, "torch": torch.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-        "roofline": {"fp32_tflops": round(fp32, 3), "bf16_tflops": round(bf16, 3), "osfpi_gmac": round(macs / 1e9, 3),
-                     "osfpi_layer_gmac": round(cx.layer_macs / 1e9, 3),
-                     "osfpi_bf16_roofline_ms": round(roofline_ms, 2)},
-        "inference": inference(paths, runs, roofline_ms),
+        "roofline": roofline, "inference": inf,
     }
     if train:
         out["training"] = training()

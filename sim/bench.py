@@ -166,8 +166,11 @@ def readme_block(r: dict[str, Any]) -> str:
     mod = r.get("model")
     if mod:
         rf = mod["roofline"]
-        lines += [f"Roofline ({mod['threads']} threads): fp32 {rf['fp32_tflops']:.2f} TFLOP/s, bf16 "
-                  f"{rf['bf16_tflops']:.2f} TFLOP/s; OS-FPI {rf['osfpi_gmac']:.2f} GMac (all matrix products) "
+        spread = rf.get("bf16_tflops_range")
+        lines += [f"Roofline ({mod['threads']} threads, n = 2048 matmul, median of probes interleaved with the "
+                  f"timed paths): fp32 {rf['fp32_tflops']:.2f} TFLOP/s, bf16 {rf['bf16_tflops']:.2f} TFLOP/s"
+                  + (f" (bf16 probes {spread[0]:.2f}–{spread[1]:.2f})" if spread else "")
+                  + f"; OS-FPI {rf['osfpi_gmac']:.2f} GMac (all matrix products) "
                   f"-> {rf['osfpi_bf16_roofline_ms']:.1f} ms at the bf16 rate.", "",
                   "| OS-FPI 96/384, batch 1 | median ms | p95 ms | x roofline | speed-up vs fp32 | "
                   "peak = fp32 (random inputs) |", "|---|---|---|---|---|---|"]

@@ -23,3 +23,25 @@ def test_profile_cli_refuses_an_unknown_path(capsys):
     with pytest.raises(SystemExit):
         main(["--profile", "warp9"])
     assert "warp9" in capsys.readouterr().err
+
+
+def test_inference_measures_the_roofline_between_the_timed_rounds(monkeypatch):
+    """The matmul probes run once per round, after the paths (so machine drift moves both alike); the roofline is
+    their median and every path's ratio is taken against it."""
+    import model.bench as bench
+
+    calls: list[str] = []
+    rates = iter([1.0, 0.5, 2.0, 3.0, 1.5, 9.0])  # fp32, bf16 alternating per round: bf16 probes 0.5, 3.0, 9.0
+
+    def fake_probe(dtype, n=2048, reps=8):
+        calls.append(str(dtype))
+        return next(rates)
+
+    monkeypatch.setattr(bench, "matmul_tflops", fake_probe)
+    res = bench.inference(["fp32"], runs=3, macs=int(1.5e9), rounds=3)
+    rf = res.pop("roofline")
+    assert calls == ["torch.float32", "torch.bfloat16"] * 3
+    assert rf["bf16_tflops"] == 3.0 and rf["bf16_tflops_range"] == [0.5, 9.0] and rf["fp32_tflops"] == 1.5
+    assert rf["osfpi_bf16_roofline_ms"] == 1.0  # 2 * 1.5 GMAC at 3 TFLOP/s
+    row = res["fp32"]
+    assert row["runs"] == 3 and row["x_roofline"] == round(row["median_ms"] / 1.0, 2)
