@@ -168,7 +168,7 @@ class Trainer:
         return path
 
     def load(self, path: Path) -> None:
-        st = torch.load(path, map_location=self.device, weights_only=False)
+        st = torch.load(path, map_location=self.device, weights_only=True)  # tensors and plain values only
         self.model.load_state_dict(st["model"])
         self.opt.load_state_dict(st["opt"])
         self.step, self.samples, self.elapsed_s = st["step"], st["samples"], st["elapsed_s"]
@@ -303,7 +303,7 @@ def _main_thread() -> bool:
 def export_weights(checkpoint: str | Path, out: str | Path) -> Path:
     """Write the model weights of a training checkpoint as fp16 (``torch.load(weights_only=True)`` loadable),
     with the architecture name and training summary beside them."""
-    st = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    st = torch.load(checkpoint, map_location="cpu", weights_only=True)
     weights = {k: (v.half() if v.is_floating_point() else v) for k, v in st["model"].items()}
     payload = {"arch": st["config"]["arch"], "model_kwargs": st["config"].get("model_kwargs", {}),
                "state_dict": weights, "step": st["step"], "samples": st["samples"], "elapsed_s": st["elapsed_s"]}

@@ -127,7 +127,7 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
         feed = FrameFeed()
         link = MavlinkConnection.open(cfg.link.address, system_id=cfg.link.system_id,
                                       component_id=cfg.link.component_id, heartbeat_hz=cfg.link.heartbeat_hz)
-        with link:
+        with loc, link:
             daemon = NavDaemon(cfg, mosaic, loc, link, feed)
             worker = threading.Thread(target=daemon.run, name="navsvc-daemon", daemon=True)
             worker.start()

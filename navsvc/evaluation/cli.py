@@ -87,8 +87,9 @@ def _eval(args: argparse.Namespace) -> int:
     if not root.is_dir():
         raise EvalError(f"{root}: dataset folder does not exist")
     name = args.name or root.resolve().name
-    res, run = evaluate_ul14(root, loc, uav_footprint_m=args.uav_footprint_m, limit=args.limit, name=name,
-                             options=opts, progress=True)
+    with loc:
+        res, run = evaluate_ul14(root, loc, uav_footprint_m=args.uav_footprint_m, limit=args.limit, name=name,
+                                 options=opts, progress=True)
     print(format_result(res))
     out = Path(args.out) if args.out else Path("reports") / "eval" / f"{name}-{args.localizer}"
     out.mkdir(parents=True, exist_ok=True)

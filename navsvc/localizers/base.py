@@ -61,6 +61,16 @@ class Localizer(abc.ABC):
     def localize(self, view: UavView, window: Window) -> Fix | None:
         """Window pixel of the view's centre, or ``None`` when there is no trustworthy match."""
 
+    def close(self) -> None:
+        """Release what the localizer holds beyond memory (worker threads). Idempotent; a closed localizer still
+        localizes, without those resources. Default: nothing to release."""
+
+    def __enter__(self) -> "Localizer":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
 
 _REGISTRY: dict[str, Callable[..., Localizer]] = {}
 

@@ -74,6 +74,12 @@ class NccLocalizer(Localizer):
         self.sigma_px = float(sigma_px)
         self.rotations_deg = tuple(float(a) for a in rotations_deg)
 
+    def close(self) -> None:
+        """Stop the rotation worker threads (later calls correlate in the caller's thread)."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
+
     @staticmethod
     def _score(img: np.ndarray, tpl: np.ndarray, angle_deg: float) -> np.ndarray:
         if angle_deg:

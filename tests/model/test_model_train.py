@@ -42,7 +42,7 @@ def test_smoke_run_resume_and_export(tmp_path, small_maps):
     val = list(csv.DictReader(open(tmp_path / "run" / "val.csv")))
     assert [int(r["step"]) for r in val] == [0, 2, 3]
     # resume: continue to 5 steps; the state (step count, weights, optimiser) comes from last.pt
-    saved = torch.load(last, weights_only=False)
+    saved = torch.load(last, weights_only=True)  # a checkpoint holds tensors and plain values only
     t2 = Trainer(dataclasses.replace(cfg, steps=5), device="cpu")
     t2.load(last)
     assert t2.step == 3 and t2.samples == 6

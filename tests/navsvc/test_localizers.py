@@ -88,3 +88,25 @@ def test_ncc_threads_give_the_same_fix_as_one_thread_and_are_validated(textured_
     assert one is not None and one == two
     with pytest.raises(ConfigError, match="ncc threads must be an integer >= 1, got 0"):
         create_localizer("ncc", threads=0)
+
+
+def test_ncc_close_stops_its_worker_threads_and_still_localizes(textured_map):
+    import threading
+
+    def ncc_threads() -> int:
+        return sum(1 for t in threading.enumerate() if t.name.startswith("ncc"))
+
+    before = ncc_threads()
+    with Mosaic(textured_map) as mosaic:
+        c_lat, c_lon = mosaic.center_latlon_deg
+        with create_localizer("ncc", window_m_per_px=0.5, threads=2) as loc:
+            win = mosaic.crop(c_lat, c_lon, 150.0, loc.window_px(150.0))
+            lat, lon = win.pixel_to_latlon(180, 190)
+            view = view_from_map(mosaic, lat, lon, 50.0, 160)
+            pooled = loc.localize(view, win)
+            assert ncc_threads() > before  # the rotations ran on the worker threads
+        assert ncc_threads() == before
+        loc.close()  # idempotent
+        after = loc.localize(view, win)  # in the caller's thread now: the same answer
+    assert pooled is not None and after is not None
+    assert (after.row, after.col, after.confidence) == (pooled.row, pooled.col, pooled.confidence)
