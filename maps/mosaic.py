@@ -18,7 +18,7 @@ How a crop is read (no GDAL warper; no whole-mosaic read, except of a small map 
    RGB + mask at full resolution at most ``in_memory_mb``) is instead read whole, once per (level, decimation), on
    first use, and the bounding box is sliced out of that array: the decimation blocks are aligned to the same
    global grid either way, so the pixels are identical (tested) — but a crop no longer decodes JPEG tiles and
-   box-averages them on every frame (the embedded Seneca map: a 600 m window took 30-60 ms that way).
+   box-averages them on every frame.
 4. :func:`maps.resample.warp_affine` (bilinear or nearest, OpenCV) resamples it onto the window grid.
 
 Edge policy: a window partly off the mosaic (or over no-data) is returned filled with zeros plus a validity mask

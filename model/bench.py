@@ -142,10 +142,12 @@ _OP_GROUPS = (("linear layers (compiled: GELU fused in)", ("linear", "addmm", "a
               ("Inductor kernels", ("graph_", "cpp_fused")))
 
 
-def profile_path(path: str, frames: int = 5, seed: int = 0) -> dict[str, float]:
+def profile_path(path: str, frames: int = 5, seed: int = 0, top: int = 0) -> dict[str, Any]:
     """Self CPU time per frame (ms) of ``path`` on the published ``osfpi`` (random weights, 96/384, batch 1) by
     operator group (torch.profiler; Inductor's kernels are named only with ``cpp.enable_kernel_profile``, which this
-    sets, so the total runs a little slower than unprofiled)."""
+    sets, so the total runs a little slower than unprofiled). ``top`` > 0 adds ``"top_ops"``: the ``top`` operators
+    with the most self time, per input shapes, with their calls and ms per frame and, for matrix products and
+    convolutions, the TFLOP/s they ran at."""
     from torch.profiler import ProfilerActivity, profile
 
     if path == "compile":
@@ -157,7 +159,7 @@ def profile_path(path: str, frames: int = 5, seed: int = 0) -> dict[str, float]:
     uav, sat = torch.rand(1, 3, 96, 96), torch.rand(1, 3, 384, 384)
     for _ in range(4):
         run(uav, sat)
-    with profile(activities=[ProfilerActivity.CPU]) as prof:
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=top > 0, with_flops=top > 0) as prof:
         t0 = time.perf_counter()
         for _ in range(frames):
             run(uav, sat)
@@ -170,9 +172,33 @@ def profile_path(path: str, frames: int = 5, seed: int = 0) -> dict[str, float]:
         ms = ev.self_cpu_time_total / 1e3 / frames
         name = next((g for g, keys in _OP_GROUPS if any(k in ev.key for k in keys)), "other")
         groups[name] += ms
-    out = {k: round(v, 2) for k, v in groups.items()}
+    out: dict[str, Any] = {k: round(v, 2) for k, v in groups.items()}
     out["wall_ms_profiled"] = round(wall_ms, 2)
+    if top > 0:
+        rows = [ev for ev in prof.key_averages(group_by_input_shape=True)
+                if "Compiled" not in ev.key and ev.self_cpu_time_total > 0]
+        rows.sort(key=lambda ev: -ev.self_cpu_time_total)
+        out["top_ops"] = [_op_row(ev, frames) for ev in rows[:top]]
     return out
+
+
+def _op_row(ev: Any, frames: int) -> dict[str, Any]:
+    """One profiler row: op, input shapes (``"9792x64 512x64"``), calls and ms per frame, TFLOP/s where known
+    (the profiler's FLOP count, or ``2 M K N`` of a linear's ``(M, K)`` input and ``(N, K)`` weight)."""
+    shapes = [list(x) for x in ev.input_shapes if x]
+    flops = float(ev.flops or 0)
+    if not flops and "linear" in ev.key and len(shapes) >= 2 and len(shapes[0]) == 2:
+        m, k = shapes[0]
+        # (X, W, b), or with a fused residual add (X, other, W, b): the (N, K) weight is third when it is 2-D
+        weight = shapes[2] if len(shapes) > 2 and len(shapes[2]) == 2 else shapes[1]
+        if len(weight) == 2 and weight[1] == k:
+            flops = 2.0 * m * k * weight[0] * ev.count
+    row: dict[str, Any] = {"op": ev.key, "input_shapes": " ".join("x".join(map(str, x)) for x in shapes[:3]),
+                           "calls_per_frame": round(ev.count / frames, 2),
+                           "ms_per_frame": round(ev.self_cpu_time_total / 1e3 / frames, 3)}
+    if flops:
+        row["tflops"] = round(flops / (ev.self_cpu_time_total * 1e-6) / 1e12, 2)
+    return row
 
 
 def run_all(threads: int, runs: int, paths: list[str], train: bool = True) -> dict[str, Any]:
@@ -198,12 +224,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-train", action="store_true", help="skip the training-throughput measurement")
     p.add_argument("--json", help="also write the result here")
     p.add_argument("--profile", metavar="PATH", help="instead: where one path's time per frame goes, by operator group")
+    p.add_argument("--top", type=int, default=0, help="with --profile: also list the N costliest operators by shape")
     args = p.parse_args(argv)
     if args.profile:
         if args.profile not in PATHS:
             p.error(f"unknown path {args.profile!r}; known: {', '.join(PATHS)}")
         torch.set_num_threads(args.threads)
-        print(json.dumps({"path": args.profile, "threads": args.threads, "ms_per_frame": profile_path(args.profile)},
+        print(json.dumps({"path": args.profile, "threads": args.threads, "ms_per_frame": profile_path(args.profile, top=args.top)},
                          indent=2))
         return 0
     paths = [x for x in args.paths.split(",") if x]

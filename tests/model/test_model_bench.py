@@ -45,3 +45,13 @@ def test_inference_measures_the_roofline_between_the_timed_rounds(monkeypatch):
     assert rf["osfpi_bf16_roofline_ms"] == 1.0  # 2 * 1.5 GMAC at 3 TFLOP/s
     row = res["fp32"]
     assert row["runs"] == 3 and row["x_roofline"] == round(row["median_ms"] / 1.0, 2)
+
+
+def test_profile_lists_the_costliest_operators_with_their_shapes():
+    ms = profile_path("fp32", frames=1, top=4)
+    rows = ms["top_ops"]
+    assert len(rows) == 4
+    assert rows == sorted(rows, key=lambda r: -r["ms_per_frame"])
+    assert all(r["input_shapes"] and r["calls_per_frame"] > 0 for r in rows)
+    linear = [r for r in rows if r["op"] == "aten::addmm"]
+    assert linear and all(0 < r["tflops"] < 50 for r in linear)  # a FLOP rate, not a unit slip
