@@ -33,7 +33,9 @@ DEFAULT_REPORT_SCALE = {"ncc": 1.0, "sift": 1.0, "osfpi": 1.0}
 
 @dataclass(frozen=True)
 class MapConfig:
+    """``in_memory_mb``: a map whose full-resolution pixels decode to at most this many MB is held in memory."""
     path: str = ""
+    in_memory_mb: float = 64.0
 
 
 @dataclass(frozen=True)
@@ -203,7 +205,7 @@ _RULES: dict[tuple[str, str], tuple[Callable[[Any], bool], str]] = {
     ("camera", "fx"): (_nonneg, ">= 0"), ("camera", "fy"): (_nonneg, ">= 0"),
     ("camera", "timestamps"): (lambda v: v in ("read", "mtime") or (v.startswith("csv:") and len(v) > 4),
                                "read, mtime or csv:PATH"),
-    ("camera", "max_frame_age_s"): (_pos, "> 0"),
+    ("camera", "max_frame_age_s"): (_pos, "> 0"), ("map", "in_memory_mb"): (_nonneg, ">= 0"),
     ("link", "system_id"): (lambda v: 0 <= v <= 255, "in [0, 255]"),
     ("link", "component_id"): (lambda v: 1 <= v <= 255, "in [1, 255]"),
     ("link", "heartbeat_hz"): (_nonneg, ">= 0"),
@@ -230,11 +232,10 @@ _RULES: dict[tuple[str, str], tuple[Callable[[Any], bool], str]] = {
                                                   and _pos(x) for x in v.values()), "a table of positive numbers"),
     ("estimator", "degrade_after"): (lambda v: v >= 1, ">= 1"), ("estimator", "lost_after"): (lambda v: v >= 1, ">= 1"),
     ("estimator", "lost_sigma_m"): (_pos, "> 0"), ("estimator", "lost_min_radius_m"): (_nonneg, ">= 0"),
-    ("estimator", "lost_max_radius_m"): (_nonneg, ">= 0"),
+    ("estimator", "lost_max_radius_m"): (_nonneg, ">= 0"), ("estimator", "telemetry_wait_s"): (_nonneg, ">= 0"),
     ("estimator", "max_search_windows"): (lambda v: v >= 1, ">= 1"),
     ("estimator", "max_tilt_deg"): (lambda v: 0 < v <= 90, "in (0, 90]"),
     ("estimator", "view_px"): (lambda v: v is None or (isinstance(v, int) and v >= 16), "an integer >= 16"),
-    ("estimator", "telemetry_wait_s"): (_nonneg, ">= 0"),
     ("gps_input", "gps_id"): (lambda v: 0 <= v <= 255, "in [0, 255]"),
     ("gps_input", "satellites_visible"): (lambda v: 0 <= v <= 255, "in [0, 255]"),
     ("gps_input", "hdop_per_m"): (_pos, "> 0"), ("gps_input", "min_confidence_3d"): (_unit, "in [0, 1]"),

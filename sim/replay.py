@@ -114,7 +114,7 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
     base = config or NavConfig()
     items = list(sequence)
     loop = ClosedLoop(closed_loop, items) if closed_loop is not None else None
-    mosaic = Mosaic(map_path)
+    mosaic = Mosaic(map_path, in_memory_mb=base.map.in_memory_mb)
     with mosaic, AutopilotEmulator("udpin:127.0.0.1:0", flavour=autopilot, params=params) as emulator:
         cfg = dataclasses.replace(
             base,

@@ -33,6 +33,7 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
     ({"link": {"component_id": 300}}, r"component_id must be in \[1, 255\], got 300"),
     ({"estimator": {"lost_after": "five"}}, r"lost_after must be int, got 'five'"),
     ({"gnss": {}}, r"unknown section\(s\) gnss"),
+    ({"map": {"in_memory_mb": -1}}, r"\[map\]: in_memory_mb must be >= 0, got -1"),
 ])
 def test_config_errors_name_the_key_and_the_value(data, match):
     with pytest.raises(ConfigError, match=match):
