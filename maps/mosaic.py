@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import logging
 import math
+import numbers
 import os
 import threading
 from collections import OrderedDict
@@ -93,7 +94,10 @@ class Mosaic:
     ``source``: one path, or a sequence of paths (same CRS; later files cover earlier ones). Use as a context
     manager or call :meth:`close`. ``cache_size``: windows kept for repeated requests (0 disables).
     ``in_memory_mb``: a map whose full-resolution RGB + mask decode to at most this many MB is held in memory, read
-    whole once per resolution level used (0 disables: every crop reads its bounding box from the file).
+    whole on the first crop that needs each (resolution level, decimation factor) — that crop waits for the whole
+    decode, and so do concurrent crops, which need the same lock — and kept: each array is 1/k^2 of its level, so
+    all of them together stay below ~1.65x ``in_memory_mb`` (0 disables: every crop reads its bounding box from the
+    file).
     """
 
     def __init__(self, source: PathLike | Sequence[PathLike], *, cache_size: int = 16, in_memory_mb: float = 64.0):
@@ -116,7 +120,8 @@ class Mosaic:
         self._cache_lock = threading.Lock()
         self._cache: OrderedDict[tuple, tuple[np.ndarray, np.ndarray, GeoTransform]] = OrderedDict()
         self.cache_size = int(cache_size)
-        if not (isinstance(in_memory_mb, (int, float)) and math.isfinite(in_memory_mb) and in_memory_mb >= 0):
+        if (isinstance(in_memory_mb, bool) or not isinstance(in_memory_mb, numbers.Real)
+                or not math.isfinite(in_memory_mb) or in_memory_mb < 0):
             raise MapOpenError(f"in_memory_mb must be a number of MB >= 0, got {in_memory_mb!r}")
         self._in_memory = self._ds.width * self._ds.height * 4 <= in_memory_mb * 1e6
         self._whole: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}  # (level, k) -> (rgb, mask)
@@ -163,9 +168,9 @@ class Mosaic:
             for lvl in self._levels:
                 if lvl.ds is not None:
                     lvl.ds.close()
+            self._whole.clear()
         with self._cache_lock:
             self._cache.clear()
-        self._whole.clear()
 
     # -- queries ---------------------------------------------------------------------------------------------------
     @property

@@ -187,7 +187,8 @@ def _op_row(ev: Any, frames: int) -> dict[str, Any]:
     (the profiler's FLOP count, or ``2 M K N`` of a linear's ``(M, K)`` input and ``(N, K)`` weight)."""
     shapes = [list(x) for x in ev.input_shapes if x]
     flops = float(ev.flops or 0)
-    if not flops and "linear" in ev.key and len(shapes) >= 2 and len(shapes[0]) == 2:
+    # only the oneDNN linear kernels: aten::linear's self time leaves out its addmm child (counted there)
+    if not flops and ev.key.startswith("mkldnn::_linear") and len(shapes) >= 2 and len(shapes[0]) == 2:
         m, k = shapes[0]
         # (X, W, b), or with a fused residual add (X, other, W, b): the (N, K) weight is third when it is 2-D
         weight = shapes[2] if len(shapes) > 2 and len(shapes[2]) == 2 else shapes[1]
@@ -226,6 +227,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profile", metavar="PATH", help="instead: where one path's time per frame goes, by operator group")
     p.add_argument("--top", type=int, default=0, help="with --profile: also list the N costliest operators by shape")
     args = p.parse_args(argv)
+    if args.top < 0 or (args.top and not args.profile):
+        p.error("--top takes a number >= 0 and goes with --profile")
     if args.profile:
         if args.profile not in PATHS:
             p.error(f"unknown path {args.profile!r}; known: {', '.join(PATHS)}")

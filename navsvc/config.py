@@ -33,7 +33,8 @@ DEFAULT_REPORT_SCALE = {"ncc": 1.0, "sift": 1.0, "osfpi": 1.0}
 
 @dataclass(frozen=True)
 class MapConfig:
-    """``in_memory_mb``: a map whose full-resolution pixels decode to at most this many MB is held in memory."""
+    """``in_memory_mb``: a map whose full-resolution pixels decode to at most this many MB is held in memory (read
+    whole on first use per resolution level and decimation; up to ~1.65x this in all)."""
     path: str = ""
     in_memory_mb: float = 64.0
 

@@ -90,7 +90,8 @@ def run_service(cfg: NavConfig, init_latlon: tuple[float, float] | None = None,
     """Run the daemon for ``cfg`` (already validated by :func:`navsvc.config.load_config`)."""
     check_config(cfg)
     key = signing_key(cfg)
-    with create_localizer(cfg.localizer.name, **cfg.localizer.options) as loc, Mosaic(cfg.map.path, in_memory_mb=cfg.map.in_memory_mb) as mosaic:
+    loc = create_localizer(cfg.localizer.name, **cfg.localizer.options)
+    with loc, Mosaic(cfg.map.path, in_memory_mb=cfg.map.in_memory_mb) as mosaic:
         source = open_frame_source(cfg.camera.source, cfg.camera.timestamps)
         tracklog = TrackLog(cfg.tracklog.path) if cfg.tracklog.path else None
         link = MavlinkConnection.open(cfg.link.address, system_id=cfg.link.system_id,

@@ -109,9 +109,14 @@ class NccLocalizer(Localizer):
             flat = (sq - mean * mean < self.min_texture_std ** 2).astype(np.uint8)
             bad = flat if bad is None else np.maximum(bad, flat)
         best = None
-        if self._pool is not None and len(self.rotations_deg) > 1:
-            scores = list(self._pool.map(lambda a: self._score(img, tpl, a), self.rotations_deg))
-        else:
+        scores = None
+        pool = self._pool  # one read: close() may run meanwhile (then the caller's thread correlates)
+        if pool is not None and len(self.rotations_deg) > 1:
+            try:
+                scores = list(pool.map(lambda a: self._score(img, tpl, a), self.rotations_deg))
+            except RuntimeError:  # "cannot schedule new futures after shutdown"
+                scores = None
+        if scores is None:
             scores = [self._score(img, tpl, a) for a in self.rotations_deg]
         for score in scores:
             if bad is not None:

@@ -304,6 +304,12 @@ def test_in_memory_limit_is_validated_and_respected(tmp_path):
     path = write_map(tmp_path / "lim.tif", 32632, background=np.full((600, 600, 3), 80, np.uint8))
     with pytest.raises(MapOpenError, match="in_memory_mb"):
         Mosaic(path, in_memory_mb=-1)
+    for bad in (True, float("nan"), "64"):
+        with pytest.raises(MapOpenError, match="in_memory_mb"):
+            Mosaic(path, in_memory_mb=bad)
     with Mosaic(path, in_memory_mb=1.0) as small_limit:  # 600 x 600 x 4 B = 1.44 MB > 1 MB: stays on file
         small_limit.crop(LAT0, LON0, 50.0, 64)
         assert not small_limit._whole
+    with Mosaic(path, in_memory_mb=1.44) as at_limit:  # exactly the decoded size: held in memory
+        at_limit.crop(LAT0, LON0, 50.0, 64)
+        assert at_limit._whole

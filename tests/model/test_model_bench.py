@@ -37,10 +37,17 @@ def test_inference_measures_the_roofline_between_the_timed_rounds(monkeypatch):
         calls.append(str(dtype))
         return next(rates)
 
+    real_time_ms = bench._time_ms
+
+    def timed(fn, runs, warmup=3):
+        calls.append("paths")
+        return real_time_ms(fn, runs, warmup)
+
     monkeypatch.setattr(bench, "matmul_tflops", fake_probe)
+    monkeypatch.setattr(bench, "_time_ms", timed)
     res = bench.inference(["fp32"], runs=3, macs=int(1.5e9), rounds=3)
     rf = res.pop("roofline")
-    assert calls == ["torch.float32", "torch.bfloat16"] * 3
+    assert calls == ["paths", "torch.float32", "torch.bfloat16"] * 3
     assert rf["bf16_tflops"] == 3.0 and rf["bf16_tflops_range"] == [0.5, 9.0] and rf["fp32_tflops"] == 1.5
     assert rf["osfpi_bf16_roofline_ms"] == 1.0  # 2 * 1.5 GMAC at 3 TFLOP/s
     row = res["fp32"]
@@ -55,3 +62,19 @@ def test_profile_lists_the_costliest_operators_with_their_shapes():
     assert all(r["input_shapes"] and r["calls_per_frame"] > 0 for r in rows)
     linear = [r for r in rows if r["op"] == "aten::addmm"]
     assert linear and all(0 < r["tflops"] < 50 for r in linear)  # a FLOP rate, not a unit slip
+
+
+def test_op_rows_count_linear_flops_for_both_onednn_argument_layouts():
+    from types import SimpleNamespace
+
+    from model.bench import _op_row
+
+    def ev(key, shapes, flops=0):
+        return SimpleNamespace(key=key, input_shapes=shapes, count=2, self_cpu_time_total=1000.0, flops=flops)
+
+    plain = _op_row(ev("mkldnn::_linear_pointwise", [[1000, 640], [320, 640], [320], [], []]), frames=1)
+    binary = _op_row(ev("mkldnn::_linear_pointwise", [[1000, 640], [1000, 320], [320, 640], [320], []]), frames=1)
+    assert plain["tflops"] == binary["tflops"] == 0.82  # 2 calls x 2*1000*640*320 FLOP in 1 ms
+    assert plain["input_shapes"] == "1000x640 320x640 320" and plain["calls_per_frame"] == 2
+    assert "tflops" not in _op_row(ev("aten::linear", [[1000, 640], [320, 640]]), frames=1)  # its addmm counts
+    assert _op_row(ev("aten::addmm", [[32], [100, 64], [64, 32]], flops=10**9), frames=1)["tflops"] == 1.0

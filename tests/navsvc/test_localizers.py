@@ -93,10 +93,7 @@ def test_ncc_threads_give_the_same_fix_as_one_thread_and_are_validated(textured_
 def test_ncc_close_stops_its_worker_threads_and_still_localizes(textured_map):
     import threading
 
-    def ncc_threads() -> int:
-        return sum(1 for t in threading.enumerate() if t.name.startswith("ncc"))
-
-    before = ncc_threads()
+    before = set(threading.enumerate())
     with Mosaic(textured_map) as mosaic:
         c_lat, c_lon = mosaic.center_latlon_deg
         with create_localizer("ncc", window_m_per_px=0.5, threads=2) as loc:
@@ -104,8 +101,9 @@ def test_ncc_close_stops_its_worker_threads_and_still_localizes(textured_map):
             lat, lon = win.pixel_to_latlon(180, 190)
             view = view_from_map(mosaic, lat, lon, 50.0, 160)
             pooled = loc.localize(view, win)
-            assert ncc_threads() > before  # the rotations ran on the worker threads
-        assert ncc_threads() == before
+            workers = [t for t in set(threading.enumerate()) - before if t.name.startswith("ncc")]
+            assert workers  # the rotations ran on this localizer's worker threads
+        assert not any(t.is_alive() for t in workers)
         loc.close()  # idempotent
         after = loc.localize(view, win)  # in the caller's thread now: the same answer
     assert pooled is not None and after is not None
