@@ -3,8 +3,9 @@
 Pipeline for one frame: the north-up UAV view is resized to the network's ``uav_size`` (96) and the window to its
 ``sat_size`` (384; :meth:`OsfpiLocalizer.window_px` asks the estimator for windows of that size, so usually no
 resampling happens); off-map window pixels are filled with the mean colour of the valid ones (as in training);
-one forward pass on an inference path of :mod:`model.fastpath` (default ``auto``: bf16 weights and channels-last
-activations on CPUs with AMX/AVX-512-bf16, float32 elsewhere; ``path`` overrides); :func:`model.postprocess`
+one forward pass on an inference path of :mod:`model.fastpath` (default ``auto``: ``bf16`` autocast on CPUs with
+AMX/AVX-512-bf16, float32 elsewhere; ``path`` overrides, e.g. ``compile`` — faster, but tens of seconds of
+compilation on the first frame); :func:`model.postprocess`
 (sigmoid, 33x33 Hanning filter, argmax, plus the predicted sub-pixel offset at the argmax when ``use_offset``).
 The network's position is in pixel-index coordinates of the 384 window (centre of pixel i at i); the window
 convention puts it at i + 0.5, and a window of another size is reached by scaling with
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -125,9 +127,17 @@ class OsfpiLocalizer(Localizer):
     @net.setter
     def net(self, value: torch.nn.Module) -> None:
         try:
-            self._run = make_runner(value, self.path, self.device)
+            run = make_runner(value, self.path, self.device)
         except ConfigError as exc:
             raise LocalizerError(f"osfpi path {self.path!r}: {exc}") from exc
+        # one warm-up pass now, so that the first camera frame does not pay for it: oneDNN primitive creation,
+        # and on the ``compile`` path the whole compilation (tens of seconds, before the daemon takes frames)
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            run(torch.zeros(1, 3, int(value.uav_size), int(value.uav_size), device=self.device),
+                torch.zeros(1, 3, int(value.sat_size), int(value.sat_size), device=self.device))
+        log.info("osfpi: inference path %s ready (warm-up %.1f s)", self.path, time.perf_counter() - t0)
+        self._run = run
         self._net = value
 
     def window_px(self, side_m: float) -> int:

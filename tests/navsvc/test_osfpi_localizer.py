@@ -113,3 +113,26 @@ def test_pixel_convention_offset_and_confidence(tiny_weights):
     assert loc.localize(view, win) == v["no_offset"]
     loc.net = _PeakNet([(100, 100), (300, 300)])  # two equal, distant peaks: ambiguous
     assert loc.localize(view, win).confidence < 0.05
+
+
+def test_construction_warms_the_inference_path_up(tiny_weights, monkeypatch):
+    """The runner runs once at construction (on the ``compile`` path that is the compilation), at the network's
+    input sizes, so the daemon's first camera frame does not pay for it."""
+    import navsvc.localizers.osfpi as osfpi_mod
+
+    shapes: list[tuple] = []
+    real = osfpi_mod.make_runner
+
+    def counting(net, path, device=None):
+        run = real(net, path, device)
+
+        def wrapped(uav, sat):
+            shapes.append((tuple(uav.shape), tuple(sat.shape)))
+            return run(uav, sat)
+        return wrapped
+
+    monkeypatch.setattr(osfpi_mod, "make_runner", counting)
+    loc = create_localizer("osfpi", weights=str(tiny_weights), threads=1, bf16=False)
+    assert shapes == [((1, 3, loc.uav_size, loc.uav_size), (1, 3, loc.sat_size, loc.sat_size))]
+    loc.localize(UavView(image=texture(80, 80, seed=2), footprint_m=100.0), make_window(384, 300.0))
+    assert len(shapes) == 2
