@@ -8,7 +8,9 @@ compares the correlation peak with the strongest side lobe outside an exclusion 
 confidence near 1, a ridge (crop rows, a straight road) or a flat field gives near 0.
 
 The rotations are correlated on ``threads`` worker threads (OpenCV releases the GIL, and one ``matchTemplate``
-uses little more than one core): the same scores, about 1.8x sooner on two cores for the wide LOST windows.
+uses little more than one core): the same scores, about 1.8x sooner on two cores for the wide LOST windows. The
+mask of placements to skip (off-map or flat) is one more task on them: with five rotations on two workers it fills
+the slot the odd rotation leaves idle.
 """
 
 from __future__ import annotations
@@ -98,29 +100,37 @@ class NccLocalizer(Localizer):
         img = _gray(window.image)
         if float(tpl.std()) < max(1e-3, self.min_texture_std):
             return None
-        invalid = (~window.valid).astype(np.uint8)
-        bad = None
-        if invalid.any():  # a placement touching off-map pixels cannot be trusted
-            bad = cv2.dilate(invalid, np.ones((tpl_px, tpl_px), np.uint8), anchor=(0, 0))
-        if self.min_texture_std > 0:  # nor one on a flat map patch
-            f = img.astype(np.float32)
-            mean = cv2.boxFilter(f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-            sq = cv2.boxFilter(f * f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-            flat = (sq - mean * mean < self.min_texture_std ** 2).astype(np.uint8)
-            bad = flat if bad is None else np.maximum(bad, flat)
-        best = None
-        scores = None
+        def placements_to_skip() -> np.ndarray | None:
+            """Top-left placements (row, col) whose template would touch an off-map pixel or a flat map patch."""
+            bad = None
+            invalid = (~window.valid).astype(np.uint8)
+            if invalid.any():  # a placement touching off-map pixels cannot be trusted
+                bad = cv2.dilate(invalid, np.ones((tpl_px, tpl_px), np.uint8), anchor=(0, 0))
+            if self.min_texture_std > 0:  # nor one on a flat map patch
+                f = img.astype(np.float32)
+                mean = cv2.boxFilter(f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+                sq = cv2.boxFilter(f * f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+                flat = (sq - mean * mean < self.min_texture_std ** 2).astype(np.uint8)
+                bad = flat if bad is None else np.maximum(bad, flat)
+            return bad
+
+        scores = bad = None
         pool = self._pool  # one read: close() may run meanwhile (then the caller's thread correlates)
         if pool is not None and len(self.rotations_deg) > 1:
-            try:
-                scores = list(pool.map(lambda a: self._score(img, tpl, a), self.rotations_deg))
+            try:  # the mask is one more task: it fills the idle worker slot of an odd number of rotations
+                jobs = [pool.submit(self._score, img, tpl, a) for a in self.rotations_deg]
+                mask_job = pool.submit(placements_to_skip)
+                scores, bad = [j.result() for j in jobs], mask_job.result()
             except RuntimeError:  # "cannot schedule new futures after shutdown"
                 scores = None
         if scores is None:
             scores = [self._score(img, tpl, a) for a in self.rotations_deg]
+            bad = placements_to_skip()
+        best = None
+        skip = None if bad is None else bad[: scores[0].shape[0], : scores[0].shape[1]] > 0
         for score in scores:
-            if bad is not None:
-                score[bad[: score.shape[0], : score.shape[1]] > 0] = -1.0
+            if skip is not None:
+                score[skip] = -1.0
             peak = float(score.max())
             if best is None or peak > best[0]:
                 best = (peak, score)

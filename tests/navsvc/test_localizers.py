@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 
 import numpy as np
 import pytest
@@ -85,7 +86,23 @@ def test_ncc_threads_give_the_same_fix_as_one_thread_and_are_validated(textured_
         view = UavView(image=crop, footprint_m=50.0)
         one = create_localizer("ncc", threads=1).localize(view, window)
         two = create_localizer("ncc", threads=2).localize(view, window)
+        # a copy of the view pasted over a strip marked invalid: only the placement mask (a worker task when
+        # threaded) keeps that perfect match out, leaving the true one unique
+        noise = np.random.default_rng(5).normal(0.0, 12.0, crop.shape)
+        noisy = UavView(image=np.clip(crop + noise, 0, 255).astype(np.uint8), footprint_m=50.0)  # peaks below 1
+        valid = window.valid.copy()
+        valid[:, :40] = False
+        image = window.image.copy()
+        image[0:100, 0:100] = crop
+        masked = dataclasses.replace(window, image=image, valid=valid)
+        unmasked = dataclasses.replace(window, image=image)
+        one_m = create_localizer("ncc", threads=1).localize(noisy, masked)
+        two_m = create_localizer("ncc", threads=2).localize(noisy, masked)
+        twin = create_localizer("ncc", threads=2).localize(noisy, unmasked)
     assert one is not None and one == two
+    assert one_m is not None and one_m == two_m
+    assert abs(one_m.row - one.row) < 1.0 and abs(one_m.col - one.col) < 1.0 and one_m.confidence > 0.5
+    assert twin is None or twin.confidence < 0.1  # the same window all valid: two equal peaks, no confidence
     with pytest.raises(ConfigError, match="ncc threads must be an integer >= 1, got 0"):
         create_localizer("ncc", threads=0)
 
