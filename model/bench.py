@@ -198,7 +198,7 @@ def _op_row(ev: Any, frames: int) -> dict[str, Any]:
                            "calls_per_frame": round(ev.count / frames, 2),
                            "ms_per_frame": round(ev.self_cpu_time_total / 1e3 / frames, 3)}
     if flops:
-        row["tflops"] = round(flops / (ev.self_cpu_time_total * 1e-6) / 1e12, 2)
+        row["tflops"] = round(flops / (ev.self_cpu_time_total * 1e-6) / 1e12, 3)
     return row
 
 
