@@ -44,7 +44,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import rasterio
 from affine import Affine
 from pyproj import Transformer
 from rasterio.enums import MaskFlags, Resampling

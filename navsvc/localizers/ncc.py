@@ -48,6 +48,22 @@ def _subpixel(score: np.ndarray, r: int, c: int) -> tuple[float, float]:
     return r + dr, c + dc
 
 
+def _placements_to_skip(img: np.ndarray, valid: np.ndarray, tpl_px: int, min_texture_std: float) -> np.ndarray | None:
+    """Non-zero at the top-left placements (row, col) of a ``tpl_px`` template on ``img`` that touch an invalid
+    (off-map) pixel or lie on a flat patch (grey-level std below ``min_texture_std``); ``None``: none to skip."""
+    bad = None
+    invalid = (~valid).astype(np.uint8)
+    if invalid.any():  # a placement touching off-map pixels cannot be trusted
+        bad = cv2.dilate(invalid, np.ones((tpl_px, tpl_px), np.uint8), anchor=(0, 0))
+    if min_texture_std > 0:  # nor one on a flat map patch
+        f = img.astype(np.float32)
+        mean = cv2.boxFilter(f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+        sq = cv2.boxFilter(f * f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+        flat = (sq - mean * mean < min_texture_std ** 2).astype(np.uint8)
+        bad = flat if bad is None else np.maximum(bad, flat)
+    return bad
+
+
 @register_localizer("ncc")
 class NccLocalizer(Localizer):
     """Correlation of the scale-normalised view over the window.
@@ -100,32 +116,18 @@ class NccLocalizer(Localizer):
         img = _gray(window.image)
         if float(tpl.std()) < max(1e-3, self.min_texture_std):
             return None
-        def placements_to_skip() -> np.ndarray | None:
-            """Top-left placements (row, col) whose template would touch an off-map pixel or a flat map patch."""
-            bad = None
-            invalid = (~window.valid).astype(np.uint8)
-            if invalid.any():  # a placement touching off-map pixels cannot be trusted
-                bad = cv2.dilate(invalid, np.ones((tpl_px, tpl_px), np.uint8), anchor=(0, 0))
-            if self.min_texture_std > 0:  # nor one on a flat map patch
-                f = img.astype(np.float32)
-                mean = cv2.boxFilter(f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-                sq = cv2.boxFilter(f * f, -1, (tpl_px, tpl_px), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-                flat = (sq - mean * mean < self.min_texture_std ** 2).astype(np.uint8)
-                bad = flat if bad is None else np.maximum(bad, flat)
-            return bad
-
         scores = bad = None
         pool = self._pool  # one read: close() may run meanwhile (then the caller's thread correlates)
         if pool is not None and len(self.rotations_deg) > 1:
             try:  # the mask is one more task: it fills the idle worker slot of an odd number of rotations
                 jobs = [pool.submit(self._score, img, tpl, a) for a in self.rotations_deg]
-                mask_job = pool.submit(placements_to_skip)
+                mask_job = pool.submit(_placements_to_skip, img, window.valid, tpl_px, self.min_texture_std)
                 scores, bad = [j.result() for j in jobs], mask_job.result()
             except RuntimeError:  # "cannot schedule new futures after shutdown"
                 scores = None
         if scores is None:
             scores = [self._score(img, tpl, a) for a in self.rotations_deg]
-            bad = placements_to_skip()
+            bad = _placements_to_skip(img, window.valid, tpl_px, self.min_texture_std)
         best = None
         skip = None if bad is None else bad[: scores[0].shape[0], : scores[0].shape[1]] > 0
         for score in scores:
