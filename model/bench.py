@@ -233,8 +233,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.profile not in PATHS:
             p.error(f"unknown path {args.profile!r}; known: {', '.join(PATHS)}")
         torch.set_num_threads(args.threads)
-        print(json.dumps({"path": args.profile, "threads": args.threads, "ms_per_frame": profile_path(args.profile, top=args.top)},
-                         indent=2))
+        result = profile_path(args.profile, top=args.top)
+        print(json.dumps({"path": args.profile, "threads": args.threads, "ms_per_frame": result}, indent=2))
         return 0
     paths = [x for x in args.paths.split(",") if x]
     bad = [x for x in paths if x not in PATHS]

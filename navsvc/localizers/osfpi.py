@@ -5,7 +5,7 @@ Pipeline for one frame: the north-up UAV view is resized to the network's ``uav_
 resampling happens); off-map window pixels are filled with the mean colour of the valid ones (as in training);
 one forward pass on an inference path of :mod:`model.fastpath` (default ``auto``: ``bf16`` autocast on CPUs with
 AMX/AVX-512-bf16, float32 elsewhere; ``path`` overrides, e.g. ``compile`` — faster, but tens of seconds of
-compilation on the first frame); :func:`model.postprocess`
+compilation in the warm-up pass at construction); :func:`model.postprocess`
 (sigmoid, 33x33 Hanning filter, argmax, plus the predicted sub-pixel offset at the argmax when ``use_offset``).
 The network's position is in pixel-index coordinates of the 384 window (centre of pixel i at i); the window
 convention puts it at i + 0.5, and a window of another size is reached by scaling with
