@@ -108,11 +108,16 @@ class OSFPI(FPIModel):
         return feats_uav, feats_sat
 
     def forward(self, uav: torch.Tensor, sat: torch.Tensor) -> FPIOutput:
+        return self.forward_with_features(uav, sat)[0]
+
+    def forward_with_features(self, uav: torch.Tensor, sat: torch.Tensor
+                              ) -> tuple[FPIOutput, list[torch.Tensor], list[torch.Tensor]]:
+        """The forward pass and the backbone maps it used (UAV, satellite), e.g. for a teacher loss."""
         feats_uav, feats_sat = self.features(uav, sat)
         search = self.neck(feats_sat)
         if self.search_residual:
             search = search + feats_sat[0]
-        return self.head(search, feats_uav[0], (sat.shape[-2], sat.shape[-1]))
+        return self.head(search, feats_uav[0], (sat.shape[-2], sat.shape[-1])), feats_uav, feats_sat
 
 
 class OSFPIFPN(FPIModel):

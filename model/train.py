@@ -4,7 +4,11 @@ Recipe (defaults): AdamW, lr 3e-4 for the backbone and 1.5x for neck and heads, 
 then cosine decay to 5e-6, batch 16, inputs 96/384, bf16 autocast on CPUs that have AMX/AVX-512-bf16, AMP on
 CUDA. A run folder holds ``config.json``, ``metrics.csv`` (one row per log interval), ``val.csv`` (RDS and MA@K on
 a fixed held-out pair set: the learning curve) and ``last.pt`` (full state, written every ``checkpoint_minutes``
-and on SIGTERM). ``resume=True`` continues from ``last.pt``.
+and on SIGTERM). ``resume=True`` continues from ``last.pt``; ``resume="auto"`` from the newer of ``last.pt`` and the committed
+campaign snapshot (:mod:`model.campaign`). ``precision`` ``auto`` picks bf16 autocast where the CPU has fast bf16
+(AMX / AVX-512-bf16) and float32 elsewhere (on an AVX2-only CPU bf16 runs slower than float32); every stretch's
+machine, precision and throughput go to ``stretches.csv``. ``teacher_weight > 0`` adds the distillation of XFeat's
+dense descriptors into the backbone (:mod:`model.distill`).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from model import campaign
 from model.data.pairs import PairSampler, pairs_to_tensors
 from model.data.raster import load_ground_raster
 from model.errors import ConfigError
@@ -64,6 +69,12 @@ class TrainConfig:
     checkpoint_minutes: float = 10.0
     threads: int | None = None
     model_kwargs: dict = field(default_factory=dict)
+    precision: str = "auto"  # CPU autocast: auto (bf16 where the CPU has fast bf16, else fp32), fp32, bf16
+    teacher_weight: float = 0.0  # weight of the XFeat distillation loss (0: off)
+    teacher_stages: tuple[int, ...] = (0, 1)  # backbone stages distilled (0: stride 4, 1: stride 8)
+    snapshot: str | None = None  # committed campaign snapshot folder (what ``--resume auto`` falls back to)
+    rewarm_steps: int = 50  # warm-up after resuming from a snapshot (fresh optimizer state)
+    stop_minutes: float | None = None  # stop this process after this much training time (the schedule goes on)
 
     @classmethod
     def from_json(cls, path: str | Path) -> "TrainConfig":
@@ -72,29 +83,44 @@ class TrainConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ConfigError(f"{path}: unknown training option(s) {', '.join(unknown)}")
-        if "maps" in data:
-            data["maps"] = tuple(data["maps"])
-        return cls(**data)
+        for key in ("maps", "teacher_stages"):
+            if key in data:
+                data[key] = tuple(data[key])
+        cfg = cls(**data)
+        cfg.validate()
+        return cfg
+
+    def validate(self) -> None:
+        if self.precision not in ("auto", "fp32", "bf16"):
+            raise ConfigError(f"precision must be auto, fp32 or bf16, got {self.precision!r}")
+        if not (isinstance(self.teacher_weight, (int, float)) and math.isfinite(self.teacher_weight)
+                and self.teacher_weight >= 0):
+            raise ConfigError(f"teacher_weight must be a number >= 0, got {self.teacher_weight!r}")
+        if any(s not in (0, 1) for s in self.teacher_stages):
+            raise ConfigError(f"teacher_stages must be among 0 and 1, got {list(self.teacher_stages)}")
+        if self.stop_minutes is not None and not self.stop_minutes > 0:
+            raise ConfigError(f"stop_minutes must be > 0, got {self.stop_minutes!r}")
 
 
 def _expand_maps(paths: tuple[str, ...]) -> list[Path]:
     out: list[Path] = []
     for p in map(Path, paths):
-        out.extend(sorted(p.glob("*.tif")) if p.is_dir() else [p])
+        out.extend(sorted([*p.glob("*.tif"), *p.glob("*.npz")]) if p.is_dir() else [p])
     if not out:
-        raise ConfigError("no training maps given (maps = files or folders of .tif)")
+        raise ConfigError("no training maps given (maps = files or folders of .tif / .npz)")
     return out
 
 
 class Trainer:
     def __init__(self, cfg: TrainConfig, device: str | None = None):
+        cfg.validate()
         self.cfg = cfg
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
-        self.out = Path(cfg.out_dir)
+        self.out = campaign.resolve_out_dir(cfg.out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         rasters = [load_ground_raster(p, cfg.m_per_px) for p in _expand_maps(cfg.maps)]
         log.info("training maps: %s", ", ".join(f"{r.name} {r.shape}" for r in rasters))
@@ -112,9 +138,14 @@ class Trainer:
             vs = PairSampler([vr], profile=cfg.val_profile or cfg.profile, **sizes)
             vrng = np.random.default_rng(12345)
             self.val = [vs.sample(vrng) for _ in range(cfg.val_pairs)]
+        self.teacher = self.aux = None
+        if cfg.teacher_weight > 0:
+            self._build_teacher()
         backbone = list(self.model.backbone.parameters())
         ids = {id(p) for p in backbone}
         rest = [p for p in self.model.parameters() if id(p) not in ids]
+        if self.aux is not None:
+            rest += list(self.aux.parameters())
         self.opt = torch.optim.AdamW([{"params": backbone, "lr": cfg.lr},
                                       {"params": rest, "lr": cfg.lr * cfg.head_lr_mult}],
                                      lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -122,10 +153,24 @@ class Trainer:
         self.step = 0
         self.samples = 0
         self.elapsed_s = 0.0
-        self.use_bf16 = self.device.type == "cpu" and bf16_supported()
+        self.rewarm_from: int | None = None
+        self.resumed_from = "scratch"
+        self.use_bf16 = self.device.type == "cpu" and (
+            cfg.precision == "bf16" or (cfg.precision == "auto" and bf16_supported()))
+        self.precision = "amp-fp16" if self.device.type == "cuda" else ("bf16" if self.use_bf16 else "fp32")
         self.use_amp = self.device.type == "cuda"
         self.scaler = torch.amp.GradScaler("cuda") if self.use_amp else None
         self._stop = False
+        self._stretch_start_s = 0.0
+
+    def _build_teacher(self) -> None:
+        from model.distill import DistillHead
+        from model.teacher import XFeatTeacher
+
+        dims = list(self.model.backbone.embed_dims)
+        stages = list(self.cfg.teacher_stages)
+        self.teacher = XFeatTeacher().to(self.device)
+        self.aux = DistillHead([dims[s] for s in stages], [4 * 2 ** s for s in stages]).to(self.device)
 
     def _load_init(self, path: str) -> None:
         from model.checkpoint import read_state_dict
@@ -149,38 +194,89 @@ class Trainer:
         if self.step < c.warmup_steps:
             return (self.step + 1) / c.warmup_steps
         p = self.progress()
-        return (c.min_lr / c.lr) + (1 - c.min_lr / c.lr) * 0.5 * (1 + math.cos(math.pi * p))
+        f = (c.min_lr / c.lr) + (1 - c.min_lr / c.lr) * 0.5 * (1 + math.cos(math.pi * p))
+        if self.rewarm_from is not None and self.step < self.rewarm_from + c.rewarm_steps:
+            f *= (self.step - self.rewarm_from + 1) / max(1, c.rewarm_steps)
+        return f
 
     def done(self) -> bool:
+        if self.cfg.stop_minutes and self.elapsed_s - self._stretch_start_s >= self.cfg.stop_minutes * 60:
+            return True
         return self._stop or self.progress() >= 1.0
 
     # -- state -----------------------------------------------------------------------------------------------------
     def state(self) -> dict:
         return {"model": self.model.state_dict(), "opt": self.opt.state_dict(), "step": self.step,
                 "samples": self.samples, "elapsed_s": self.elapsed_s, "rng": self.rng.bit_generator.state,
-                "torch_rng": torch.get_rng_state(), "config": dataclasses.asdict(self.cfg)}
+                "torch_rng": torch.get_rng_state(), "config": campaign.config_dict(self.cfg),
+                "aux": {} if self.aux is None else self.aux.state_dict()}
 
     def save(self, name: str = "last.pt") -> Path:
         path = self.out / name
         tmp = path.with_suffix(".tmp")
         torch.save(self.state(), tmp)
         os.replace(tmp, path)
+        self._record_stretch()
         return path
+
+    def write_snapshot(self) -> Path | None:
+        """Write the compact campaign snapshot (fp16 weights, counters, config, curve) to ``cfg.snapshot``."""
+        if not self.cfg.snapshot:
+            return None
+        return campaign.write_snapshot(self.cfg.snapshot, self.state(), run_dir=self.out)
 
     def load(self, path: Path) -> None:
         st = torch.load(path, map_location=self.device, weights_only=True)  # tensors and plain values only
         self.model.load_state_dict(st["model"])
+        self._load_aux(st.get("aux") or {})
         self.opt.load_state_dict(st["opt"])
         self.step, self.samples, self.elapsed_s = st["step"], st["samples"], st["elapsed_s"]
         self.rng.bit_generator.state = st["rng"]
         torch.set_rng_state(st["torch_rng"])
+        self.resumed_from = "run"
         log.info("resumed from %s at step %d (%d samples)", path, self.step, self.samples)
+
+    def load_snapshot(self, path: str | Path) -> None:
+        """Continue from a committed snapshot: weights and counters; the optimizer starts fresh and re-warms."""
+        snap = campaign.read_snapshot(path)
+        if snap["arch"] != self.cfg.arch:
+            raise ConfigError(f"snapshot {path} is arch {snap['arch']!r}, the config says {self.cfg.arch!r}")
+        try:
+            self.model.load_state_dict({k: v.float() if v.is_floating_point() else v
+                                        for k, v in snap["state_dict"].items()})
+        except RuntimeError as exc:
+            raise ConfigError(f"snapshot {path} does not fit the config's model: {exc}") from None
+        self._load_aux(snap.get("aux") or {})
+        self.step, self.samples, self.elapsed_s = snap["step"], snap["samples"], snap["elapsed_s"]
+        self.rng = np.random.default_rng([self.cfg.seed, self.step])  # a fresh stream, not a replay of pairs
+        self.rewarm_from = self.step
+        self.resumed_from = "snapshot"
+        log.info("resumed from snapshot %s at step %d (%d samples); optimizer re-warms over %d steps", path,
+                 self.step, self.samples, self.cfg.rewarm_steps)
+
+    def _load_aux(self, state: dict) -> None:
+        if self.aux is not None and state:
+            try:
+                self.aux.load_state_dict({k: v.float() for k, v in state.items()})
+            except RuntimeError:
+                log.warning("teacher projections in the checkpoint do not fit; starting them fresh")
+
+    def resume_auto(self) -> campaign.ResumePoint:
+        """Continue from the newer of the run folder's ``last.pt`` and the committed snapshot (if any)."""
+        snap = Path(self.cfg.snapshot) if self.cfg.snapshot else None
+        point = campaign.choose_resume(self.out, snap)
+        if point.kind == "run":
+            self.load(point.path)
+        elif point.kind == "snapshot":
+            campaign.seed_run_dir(self.out, snap)
+            self.load_snapshot(point.path)
+        return point
 
     # -- one step --------------------------------------------------------------------------------------------------
     def train_step(self) -> dict:
         c = self.cfg
         prof = "mild" if self.progress() < c.mild_fraction else c.profile
-        uav, sat, gt = self.samplers[prof].batch(c.batch_size, self.rng)
+        uav, sat, gt = self.next_batch(prof)
         uav, sat, gt = uav.to(self.device), sat.to(self.device), gt.to(self.device)
         f = self.lr_factor()
         for g, base in zip(self.opt.param_groups, self.base_lrs):
@@ -188,21 +284,36 @@ class Trainer:
         self.model.train()
         with torch.autocast(self.device.type, dtype=torch.bfloat16 if self.use_bf16 else torch.float16,
                             enabled=self.use_bf16 or self.use_amp):
-            out = self.model(uav, sat)
+            if self.aux is not None:
+                out, feats_uav, feats_sat = self.model.forward_with_features(uav, sat)
+            else:
+                out = self.model(uav, sat)
         terms = fpi_loss(type(out)(out.cls.float(), None if out.offset is None else out.offset.float()), gt)
+        total, teach = terms.total, None
+        if self.aux is not None:
+            from model.distill import distill_loss
+
+            teach = distill_loss(self.aux, self.teacher, c.teacher_stages, [(uav, feats_uav), (sat, feats_sat)])
+            total = total + c.teacher_weight * teach
         self.opt.zero_grad(set_to_none=True)
         if self.scaler is not None:
-            self.scaler.scale(terms.total).backward()
+            self.scaler.scale(total).backward()
             self.scaler.step(self.opt)
             self.scaler.update()
         else:
-            terms.total.backward()
+            total.backward()
             self.opt.step()
         self.step += 1
         self.samples += c.batch_size
         return {"loss": float(terms.total.detach()), "cls": float(terms.cls.detach()),
                 "offset": float(terms.offset.detach()),
+                "teacher": float("nan") if teach is None else float(teach.detach()),
                 "lr": self.opt.param_groups[0]["lr"], "profile": prof}
+
+    def next_batch(self, profile: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The next training batch (CPU tensors: uav ``(B, 3, u, u)``, sat ``(B, 3, s, s)`` in [0, 1], gt_rc
+        ``(B, 2)``) rendered with shift profile ``profile``; a subclass may feed it from worker processes."""
+        return self.samplers[profile].batch(self.cfg.batch_size, self.rng)
 
     @torch.no_grad()
     def validate(self, batch: int = 16) -> dict:
@@ -230,17 +341,25 @@ class Trainer:
         return res
 
     # -- loop ------------------------------------------------------------------------------------------------------
-    def run(self, resume: bool = False) -> Path:
+    def run(self, resume: bool | str = False) -> Path:
+        """Train until the schedule ends, ``stop_minutes`` pass or SIGTERM; checkpoint (and snapshot) at the end.
+
+        ``resume``: ``False`` (start fresh), ``True`` / ``"last"`` (continue from ``last.pt`` if present) or
+        ``"auto"`` (the newer of ``last.pt`` and the committed snapshot)."""
         c = self.cfg
-        (self.out / "config.json").write_text(json.dumps(dataclasses.asdict(c), indent=2) + "\n")
-        if resume and (self.out / "last.pt").is_file():
+        if resume == "auto":
+            self.resume_auto()
+        elif resume and (self.out / "last.pt").is_file():
             self.load(self.out / "last.pt")
+        (self.out / "config.json").write_text(json.dumps(campaign.config_dict(c), indent=2) + "\n")
+        self._begin_stretch()
         prev = signal.signal(signal.SIGTERM, self._on_sigterm) if _main_thread() else None
         mfile = open(self.out / "metrics.csv", "a", newline="")
         vfile = open(self.out / "val.csv", "a", newline="")
         mw, vw = csv.writer(mfile), csv.writer(vfile)
         if mfile.tell() == 0:
-            mw.writerow(["step", "samples", "elapsed_s", "loss", "cls", "offset", "lr", "samples_per_s", "profile"])
+            mw.writerow(["step", "samples", "elapsed_s", "loss", "cls", "offset", "lr", "samples_per_s", "profile",
+                         "teacher"])
         if vfile.tell() == 0:
             vw.writerow(["step", "samples", "elapsed_s", "rds", "median_m", "ma3", "ma5", "ma10", "ma20", "ma30",
                          "ma40", "ma50"])
@@ -248,6 +367,7 @@ class Trainer:
             self._log_val(vw, vfile)
         last_ckpt = time.monotonic()
         window_t, window_n = time.monotonic(), 0
+        tty = sys.stderr.isatty()
         try:
             while not self.done():
                 t0 = time.monotonic()
@@ -259,12 +379,9 @@ class Trainer:
                     window_t, window_n = time.monotonic(), 0
                     mw.writerow([self.step, self.samples, round(self.elapsed_s, 1), round(row["loss"], 5),
                                  round(row["cls"], 5), round(row["offset"], 5), f"{row['lr']:.3g}", round(sps, 2),
-                                 row["profile"]])
+                                 row["profile"], round(row["teacher"], 5)])
                     mfile.flush()
-                    eta = (1 - self.progress()) * self.elapsed_s / max(self.progress(), 1e-9)
-                    sys.stderr.write(f"\rstep {self.step} loss {row['loss']:.4f} {sps:.1f} samples/s "
-                                     f"{100 * self.progress():.0f}% ETA {eta / 60:.0f} min   ")
-                    sys.stderr.flush()
+                    self._progress_line(row, sps, tty)
                 if self.val and self.step % c.val_every == 0:
                     self._log_val(vw, vfile)
                 if time.monotonic() - last_ckpt > c.checkpoint_minutes * 60:
@@ -273,13 +390,49 @@ class Trainer:
             if self.val and self.step % c.val_every != 0:
                 self._log_val(vw, vfile)
         finally:
-            path = self.save()
             mfile.close()
             vfile.close()
+            path = self.save()
+            self.write_snapshot()
             if prev is not None:
                 signal.signal(signal.SIGTERM, prev)
-            sys.stderr.write("\n")
+            if tty:
+                sys.stderr.write("\n")
         return path
+
+    def _progress_line(self, row: dict, sps: float, tty: bool) -> None:
+        """Step, loss, samples/s and ETA: one rewritten line on a terminal, a log line every 10 intervals else."""
+        eta = (1 - self.progress()) * self.elapsed_s / max(self.progress(), 1e-9)
+        text = (f"step {self.step} loss {row['loss']:.4f} {sps:.1f} samples/s {100 * self.progress():.0f}% "
+                f"ETA {eta / 60:.0f} min")
+        if tty:
+            sys.stderr.write(f"\r{text}   ")
+            sys.stderr.flush()
+        elif self.step % (10 * self.cfg.log_every) == 0:
+            log.info("%s", text)
+
+    # -- stretches ---------------------------------------------------------------------------------------------------
+    def _begin_stretch(self) -> None:
+        path = self.out / "stretches.csv"
+        self._stretches = campaign.read_stretches(path)
+        self._stretch_start_s = self.elapsed_s
+        threads = torch.get_num_threads()
+        self._stretch = {"stretch": len(self._stretches) + 1, "started_utc": campaign.utc_now(),
+                         "machine": campaign.machine_description(),
+                         "cpu_capability": torch.backends.cpu.get_cpu_capability(), "precision": self.precision,
+                         "threads": threads, "device": self.device.type, "start_step": self.step,
+                         "start_samples": self.samples, "resumed_from": self.resumed_from}
+        log.info("stretch %d on %s: %s, %d threads, from step %d (%d samples)", self._stretch["stretch"],
+                 self._stretch["machine"], self.precision, threads, self.step, self.samples)
+
+    def _record_stretch(self) -> None:
+        if not hasattr(self, "_stretch"):
+            return
+        train_s = self.elapsed_s - self._stretch_start_s
+        done = self.samples - self._stretch["start_samples"]
+        self._stretch.update(ended_utc=campaign.utc_now(), end_step=self.step, end_samples=self.samples,
+                             train_s=round(train_s, 1), samples_per_s=round(done / train_s, 3) if train_s > 0 else 0)
+        campaign.write_stretches(self.out / "stretches.csv", [*self._stretches, self._stretch])
 
     def _log_val(self, vw, vfile) -> None:
         v = self.validate()

@@ -23,7 +23,12 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
     p.add_argument("--minutes", type=float, help="override: train for this wall time (cosine over it)")
     p.add_argument("--batch-size", type=int, help="override: batch size")
     p.add_argument("--init", help="ImageNet Twins-PCPVT-S weights (timm names) for the backbone")
-    p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
+    p.add_argument("--resume", nargs="?", const="last", choices=("last", "auto"),
+                   help="continue: 'last' (the default when given bare) from RUN/last.pt; 'auto' from the newer of "
+                        "RUN/last.pt and the config's committed snapshot (a new machine resumes from the snapshot)")
+    p.add_argument("--stop-minutes", type=float, help="stop this process after this much training time")
+    p.add_argument("--snapshot-only", action="store_true",
+                   help="write the compact snapshot of the newest checkpoint (resume auto) and exit, no training")
     p.add_argument("--export", help="after training, write fp16 weights here")
     p.add_argument("--device", help="cpu or cuda (default: cuda when available)")
     p.set_defaults(func=_train)
@@ -33,15 +38,26 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
 def _train(args: argparse.Namespace) -> int:
     cfg = TrainConfig.from_json(args.config) if args.config else TrainConfig()
     over = {"arch": args.arch, "maps": tuple(args.maps) if args.maps else None, "val_map": args.val_map,
-            "out_dir": args.out, "steps": args.steps, "minutes": args.minutes, "batch_size": args.batch_size}
+            "out_dir": args.out, "steps": args.steps, "minutes": args.minutes, "batch_size": args.batch_size,
+            "stop_minutes": args.stop_minutes}
+    if args.steps is not None and args.minutes is None:
+        over["minutes"] = None  # an explicit step count replaces a wall-time schedule of the config
+        cfg = dataclasses.replace(cfg, minutes=None)
     cfg = dataclasses.replace(cfg, **{k: v for k, v in over.items() if v is not None})
+    cfg.validate()
     trainer = Trainer(cfg, device=args.device)
     if args.init:
         from model.checkpoint import load_twins_backbone, read_state_dict
 
         report = load_twins_backbone(trainer.model.backbone, read_state_dict(args.init))
         log.warning("loaded %s: %s", args.init, report)
-    last = trainer.run(resume=args.resume)
+    if args.snapshot_only:
+        if not cfg.snapshot:
+            raise ModelError("--snapshot-only needs a config with a 'snapshot' folder")
+        trainer.resume_auto()
+        print(f"snapshot: {trainer.write_snapshot()}")
+        return 0
+    last = trainer.run(resume=args.resume or False)
 
     print(f"checkpoint: {last}")
     if args.export:
