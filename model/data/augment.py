@@ -8,6 +8,11 @@ blur, sensor noise, JPEG round trip. Images are RGB uint8.
 camera share a sensor, but not the training maps' one) — a channel permutation, grey, or a near-infrared false
 colour like the Seneca camera's (vegetation bright red). It teaches the network features that do not depend on
 which colour space the pair came in.
+
+The ``time_*`` fields drive the third kind, the change of the ground's appearance between the map's date and the
+flight's (season, sun, changed patches, haze, another map's colours); ``model.data.timegap`` applies them to the
+satellite window. They default to 0 (off), and nothing is drawn for a field that is 0, so the profiles without
+them give the same pairs for the same seed as before they existed.
 """
 
 from __future__ import annotations
@@ -24,7 +29,11 @@ from model.errors import DataError
 class ShiftProfile:
     """Ranges of the UAV-view shift. Geometric: yaw error (deg), scale error (fraction), tilt (deg, keystone).
     Photometric: exposure gain, per-channel white-balance gain, gamma, saturation factor, haze (max fraction of
-    a grey veil), blur sigma (px at 96 px), noise sigma (grey levels), JPEG quality range."""
+    a grey veil), blur sigma (px at 96 px), noise sigma (grey levels), JPEG quality range.
+    Time gap (satellite window only, see ``model.data.timegap``): probability and maximum strength in [0, 1] of
+    the colour transfer to another map's statistics, of the season change of vegetation and of the sun change
+    (old shadows lifted, relief and cast shadows of another azimuth); the maximum number of changed patches
+    (drawn from 0 to it); the maximum fraction of an uneven haze veil."""
 
     yaw_deg: float
     scale_frac: float
@@ -38,6 +47,19 @@ class ShiftProfile:
     noise_sigma: tuple[float, float]
     jpeg_quality: tuple[int, int]
     domain_colour: float = 0.0  # probability that a pair is moved, both views alike, into another colour space
+    time_colour: float = 0.0
+    time_colour_strength: float = 0.0
+    time_season: float = 0.0
+    time_season_strength: float = 0.0
+    time_sun: float = 0.0
+    time_sun_strength: float = 0.0
+    time_patches: int = 0
+    time_haze: float = 0.0
+
+    @property
+    def has_time_gap(self) -> bool:
+        """Whether any time-gap change is on (else the satellite window is left as rendered)."""
+        return max(self.time_colour, self.time_season, self.time_sun, self.time_patches, self.time_haze) > 0
 
 
 PROFILES: dict[str, ShiftProfile] = {
@@ -49,6 +71,10 @@ PROFILES: dict[str, ShiftProfile] = {
                          (0.0, 8.0), (40, 90)),
     "hard_domain": ShiftProfile(10.0, 0.10, 5.0, (0.6, 1.5), 0.15, (0.7, 1.4), (0.5, 1.5), 0.35, (0.0, 1.5),
                                 (0.0, 8.0), (40, 90), domain_colour=0.6),
+    "hard_time": ShiftProfile(10.0, 0.10, 5.0, (0.6, 1.5), 0.15, (0.7, 1.4), (0.5, 1.5), 0.35, (0.0, 1.5),
+                              (0.0, 8.0), (40, 90), domain_colour=0.3, time_colour=0.6, time_colour_strength=0.9,
+                              time_season=0.7, time_season_strength=0.9, time_sun=0.6, time_sun_strength=0.8,
+                              time_patches=4, time_haze=0.25),
 }
 
 DOMAINS = ("permute", "grey", "false_nir")

@@ -7,7 +7,9 @@ Geometry (raster index coordinates: the centre of pixel (r, c) is at (r, c); "co
 - the satellite window has a side drawn in ``sat_side_m`` and its centre offset from the UAV position uniformly
   within +-``max_offset_frac`` of the side (the authors' crop rule); off-map and masked pixels are filled with the
   map's mean colour;
-- with the profile's ``domain_colour`` probability both views are moved into one other colour space first.
+- with a profile's ``time_*`` fields the satellite window is changed as the ground changes over the years
+  (``timegap``: season, sun, changed patches, haze, another map's colours), appearance only;
+- with the profile's ``domain_colour`` probability both views are then moved into one other colour space.
 ``gt_rc`` is the UAV position in the window as (row, col) fractions of (H - 1, W - 1), the losses' convention.
 """
 
@@ -25,6 +27,7 @@ from model.errors import DataError
 
 from .augment import ShiftProfile, apply_domain, apply_shift, draw_domain, get_profile
 from .raster import GroundRaster
+from .timegap import TimeGapPool
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,6 +124,8 @@ class PairSampler:
         self.footprint_m, self.sat_side_m = footprint_m, sat_side_m
         self.max_offset_frac = float(max_offset_frac)
         self._valid_idx = [np.flatnonzero(r.valid.ravel()) for r in rasters]
+        self._time = (TimeGapPool([pyr.levels[0][1] for pyr in self.pyramids], [r.valid for r in rasters])
+                      if self.profile.has_time_gap else None)
 
     def sample(self, rng: np.random.Generator) -> Pair:
         for _ in range(50):
@@ -158,6 +163,8 @@ class PairSampler:
         step = side_px / self.sat_px  # base pixels per window pixel
         gt_idx = np.array([(uav_rc[0] - sat_c[0]) / step + (self.sat_px - 1) / 2.0,
                            (uav_rc[1] - sat_c[1]) / step + (self.sat_px - 1) / 2.0])
+        if self._time is not None:  # appearance only: the geometry above, gt_idx included, is final
+            sat = self._time.apply(sat, k, p, rng, step)
         domain = draw_domain(p, rng)
         if domain is not None:
             uav, sat = apply_domain([uav, sat], domain, rng)
