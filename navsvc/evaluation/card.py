@@ -2,11 +2,13 @@
 
 ``build_card`` reads:
 - the run folder: ``config.json`` (data and recipe), ``val.csv`` (learning curve), ``last.pt`` or the shipped
-  weights (steps, samples seen, training seconds), ``metrics.csv`` (throughput);
+  weights (steps, samples seen, training seconds), ``metrics.csv`` (throughput); a campaign snapshot folder
+  (:mod:`model.campaign`, ``snapshot.pt`` instead of ``last.pt``) works as a run folder too;
 - the eval JSONs: one per (dataset, localizer); OS-FPI JSONs carry both the offset and no-offset variants.
 It writes markdown with the results side by side, the goal/floor checks of issue 4 and the default-localizer
 decision (``osfpi`` only if it beats ``ncc`` and ``sift`` in RDS on the hard set), plus ``learning_curve.png``
-beside the card.
+beside the card. The training-campaign sections (``--campaign``) and "Levers tried" (``--levers``) come from
+:mod:`.campaign_card`.
 """
 
 from __future__ import annotations
@@ -110,19 +112,32 @@ def read_csv_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def _training_state(run: Path, weights: Path | None) -> dict[str, Any]:
-    """step / samples / elapsed_s from the shipped weights (preferred) or the run's last.pt, else metrics.csv."""
+def checkpoint_counters(path: Path) -> dict[str, Any] | None:
+    """``{"source", "step", "samples", "elapsed_s"}`` of a checkpoint, weights file or campaign snapshot; ``None``
+    when the file is missing, unreadable or carries no counters."""
     import torch
 
-    for p in ([weights] if weights else []) + [run / "last.pt"]:
-        if p is not None and p.is_file():
-            try:
-                st = torch.load(p, map_location="cpu", weights_only=True)
-            except Exception:  # noqa: BLE001  (an older checkpoint with extra pickled objects)
-                continue
-            if isinstance(st, dict) and "samples" in st:
-                return {"source": str(p), "step": int(st["step"]), "samples": int(st["samples"]),
-                        "elapsed_s": float(st["elapsed_s"])}
+    if not path.is_file():
+        return None
+    try:
+        st = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # noqa: BLE001  (an older checkpoint with extra pickled objects)
+        return None
+    if isinstance(st, dict) and "samples" in st:
+        return {"source": str(path), "step": int(st["step"]), "samples": int(st["samples"]),
+                "elapsed_s": float(st["elapsed_s"])}
+    return None
+
+
+def _training_state(run: Path, weights: Path | None) -> dict[str, Any]:
+    """step / samples / elapsed_s from the shipped weights (preferred), the run's last.pt or a campaign folder's
+    snapshot.pt, else metrics.csv."""
+    from model.campaign import SNAPSHOT_FILE
+
+    for p in ([weights] if weights else []) + [run / "last.pt", run / SNAPSHOT_FILE]:
+        st = checkpoint_counters(p)
+        if st:
+            return st
     rows = read_csv_rows(run / "metrics.csv")
     if rows:
         r = rows[-1]
@@ -190,12 +205,13 @@ def _fmt(v: float | None, fmt: str = "{:.1f}") -> str:
 # -- the card --------------------------------------------------------------------------------------------------------
 def build_card(evals: Sequence[dict[str, Any]], train_run: str | Path, *, weights: str | Path | None = None,
                hard_set: str | None = None, real_set: str | None = None, curve_png: str | None = None,
-               command: str | None = None) -> str:
-    """The card's markdown."""
+               command: str | None = None, sections: Sequence[str] = ()) -> str:
+    """The card's markdown; ``sections`` (markdown lines: the campaign sections, levers) follow the learning
+    curve."""
     run = Path(train_run)
     cfg_path = run / "config.json"
     if not cfg_path.is_file():
-        raise EvalError(f"{run}: no config.json (not a training run folder)")
+        raise EvalError(f"{run}: no config.json (not a training run or campaign snapshot folder)")
     cfg = json.loads(cfg_path.read_text(encoding="utf-8"))
     weights_path = Path(weights) if weights else None
     table = entries(evals)
@@ -302,6 +318,7 @@ def build_card(evals: Sequence[dict[str, Any]], train_run: str | Path, *, weight
     else:
         L.append("(no val.csv in the run folder)")
     L.append("")
+    L += list(sections)
 
     # results
     L += ["## Results (`navsvc eval`)", "",
@@ -426,8 +443,11 @@ def _loss_lines(table) -> list[str]:
 
 def write_card(eval_paths: Sequence[str | Path], train_run: str | Path, out: str | Path, *,
                weights: str | Path | None = None, hard_set: str | None = None, real_set: str | None = None,
-               notes: str | Path | None = None) -> Path:
-    """Write the card to ``out`` and ``learning_curve.png`` beside it; returns the card's path."""
+               notes: str | Path | None = None, campaigns: Sequence[str | Path] = (),
+               levers: str | Path | None = None) -> Path:
+    """Write the card to ``out`` and ``learning_curve.png`` beside it (and ``campaign_curve.png`` with
+    ``campaigns``); returns the card's path."""
+    from .campaign_card import campaign_lines, levers_lines
     from .plots import line_chart
 
     out = Path(out)
@@ -446,9 +466,13 @@ def write_card(eval_paths: Sequence[str | Path], train_run: str | Path, out: str
                    ylim=(0, 100), hlines={f"centre {REF_ALWAYS_CENTRE_RDS}": REF_ALWAYS_CENTRE_RDS,
                                           f"random {REF_UNIFORM_RANDOM_RDS}": REF_UNIFORM_RANDOM_RDS})
         curve = curve_path.name
-    cmd = "navsvc card --evals " + " ".join(str(p) for p in eval_paths) + f" --train-run {train_run} --out {out}"
-    text = build_card(load_evals(eval_paths), train_run, weights=weights, hard_set=hard_set, real_set=real_set,
-                      curve_png=curve, command=cmd)
+    cmd = ("navsvc card --evals " + " ".join(str(p) for p in eval_paths) + f" --train-run {train_run}"
+           + "".join(f" --campaign {c}" for c in campaigns) + (f" --levers {levers}" if levers else "")
+           + (f" --notes {notes}" if notes else "") + f" --out {out}")
+    evals = load_evals(eval_paths)
+    extra = campaign_lines(campaigns, out.parent, weights=weights) + (levers_lines(levers) if levers else [])
+    text = build_card(evals, train_run, weights=weights, hard_set=hard_set, real_set=real_set,
+                      curve_png=curve, command=cmd, sections=extra)
     if notes:
         text += "\n## Notes\n\n" + Path(notes).read_text(encoding="utf-8").strip() + "\n"
     out.write_text(text, encoding="utf-8")

@@ -37,7 +37,12 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
 
     c = sub.add_parser("card", help="generate the model card (MODEL_CARD.md) from eval JSONs and a training run")
     c.add_argument("--evals", nargs="+", required=True, help="eval.json files written by navsvc eval")
-    c.add_argument("--train-run", required=True, help="training run folder (config.json, val.csv, last.pt)")
+    c.add_argument("--train-run", required=True, help="training run folder (config.json, val.csv, last.pt) or a "
+                   "campaign snapshot folder (snapshot.pt instead of last.pt)")
+    c.add_argument("--campaign", action="append", default=[], metavar="DIR",
+                   help="campaign snapshot folder (snapshot.pt, val.csv, stretches.csv, optional NOTE.md): a "
+                   "'Training campaign' section each and one campaign_curve.png beside the card; repeatable")
+    c.add_argument("--levers", help="a human-written markdown file included verbatim as the 'Levers tried' section")
     c.add_argument("--weights", help="the shipped weights file (default: model/weights/osfpi.pt when present)")
     c.add_argument("--hard-set", help="dataset label of the hard-profile set (default: the set written with "
                    "--profile hard, else the label containing 'hard')")
@@ -104,6 +109,6 @@ def _card(args: argparse.Namespace) -> int:
     from .card import write_card
 
     path = write_card(args.evals, args.train_run, args.out, weights=args.weights, hard_set=args.hard_set,
-                      real_set=args.real_set, notes=args.notes)
+                      real_set=args.real_set, notes=args.notes, campaigns=args.campaign, levers=args.levers)
     print(f"wrote {path}")
     return 0

@@ -29,11 +29,35 @@ def _fmt(v: float) -> str:
     return f"{v:.0f}" if abs(v - round(v)) < 1e-9 else f"{v:g}"
 
 
+#: marker shapes of :func:`line_chart`'s ``markers`` (index -> name)
+MARKERS = ("circle", "square", "triangle", "diamond", "cross")
+
+
+def _marker(img: np.ndarray, p: tuple[int, int], shape: int, colour: tuple[int, int, int], r: int = 5) -> None:
+    x, y = p
+    name = MARKERS[shape % len(MARKERS)]
+    if name == "circle":
+        cv2.circle(img, p, r - 1, colour, -1, cv2.LINE_AA)
+    elif name == "cross":
+        cv2.line(img, (x - r, y - r), (x + r, y + r), colour, 2, cv2.LINE_AA)
+        cv2.line(img, (x - r, y + r), (x + r, y - r), colour, 2, cv2.LINE_AA)
+    else:
+        poly = {"square": [(-r, -r), (r, -r), (r, r), (-r, r)], "triangle": [(0, -r - 1), (r + 1, r), (-r - 1, r)],
+                "diamond": [(0, -r - 1), (r + 1, 0), (0, r + 1), (-r - 1, 0)]}[name]
+        cv2.fillPoly(img, [np.array([(x + u, y + v) for u, v in poly], np.int32)], colour, cv2.LINE_AA)
+
+
 def line_chart(series: dict[str, Sequence[tuple[float, float]]], path: str | Path, *, title: str,
                xlabel: str, ylabel: str, ylim: tuple[float, float] | None = None,
                hlines: dict[str, float] | None = None, xticks: Sequence[float] | None = None,
-               size: tuple[int, int] = (900, 540)) -> Path:
-    """Write a PNG line chart of ``series`` ({label: [(x, y), ...]}); ``hlines`` are labelled dashed references."""
+               size: tuple[int, int] = (900, 540), markers: dict[str, Sequence[int]] | None = None,
+               marker_legend: dict[str, int] | None = None,
+               vlines: Sequence[tuple[float, str, int]] | None = None) -> Path:
+    """Write a PNG line chart of ``series`` ({label: [(x, y), ...]}); ``hlines`` are labelled dashed references.
+
+    ``markers`` gives a series a marker shape per point (an index into :data:`MARKERS`; default circles),
+    ``marker_legend`` explains the shapes ({label: shape}) under the series legend, and ``vlines`` are dashed
+    vertical marks ``(x, label, series index)`` in that series' colour, labelled at the top."""
     w, h = size
     left, right, top, bottom = 80, 200, 50, 60
     img = np.full((h, w, 3), 255, np.uint8)
@@ -65,16 +89,27 @@ def line_chart(series: dict[str, Sequence[tuple[float, float]]], path: str | Pat
         for u in range(a[0], b[0], 12):
             cv2.line(img, (u, a[1]), (min(u + 6, b[0]), a[1]), (120, 120, 120), 1, cv2.LINE_AA)
         cv2.putText(img, label, (w - right + 10, a[1] + 4), FONT, 0.42, (120, 120, 120), 1, cv2.LINE_AA)
+    for x, label, si in vlines or ():
+        colour = PALETTE[si % len(PALETTE)]
+        a, b = px(x, y0), px(x, y1)
+        for v in range(b[1], a[1], 10):
+            cv2.line(img, (a[0], v), (a[0], min(v + 5, a[1])), colour, 1, cv2.LINE_AA)
+        cv2.putText(img, label, (a[0] + 3, b[1] + 14 + 14 * (si % 3)), FONT, 0.4, colour, 1, cv2.LINE_AA)
     for i, (label, s) in enumerate(series.items()):
         colour = PALETTE[i % len(PALETTE)]
-        good = [px(x, y) for x, y in s if y is not None and math.isfinite(y)]
+        shapes = list((markers or {}).get(label) or [0] * len(s))
+        good = [(px(x, y), m) for (x, y), m in zip(s, shapes) if y is not None and math.isfinite(y)]
         if len(good) > 1:
-            cv2.polylines(img, [np.array(good, np.int32)], False, colour, 2, cv2.LINE_AA)
-        for p in good:
-            cv2.circle(img, p, 4, colour, -1, cv2.LINE_AA)
+            cv2.polylines(img, [np.array([p for p, _ in good], np.int32)], False, colour, 2, cv2.LINE_AA)
+        for p, m in good:
+            _marker(img, p, m, colour)
         cv2.line(img, (w - right + 10, legend_y + 22 * i), (w - right + 35, legend_y + 22 * i), colour, 2)
         cv2.putText(img, label[:22], (w - right + 40, legend_y + 22 * i + 5), FONT, 0.45, (30, 30, 30), 1,
                     cv2.LINE_AA)
+    for j, (label, m) in enumerate((marker_legend or {}).items()):
+        yy = legend_y + 22 * (len(series) + j) + 10
+        _marker(img, (w - right + 22, yy), m, (60, 60, 60))
+        cv2.putText(img, label[:26], (w - right + 40, yy + 5), FONT, 0.42, (30, 30, 30), 1, cv2.LINE_AA)
     cv2.putText(img, title, (left, 30), FONT, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, xlabel, ((left + w - right) // 2 - 4 * len(xlabel), h - 15), FONT, 0.5, (0, 0, 0), 1,
                 cv2.LINE_AA)
