@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 REPORT_DIR ?= reports/demo
 
-.PHONY: demo test bench setup clean readme-demo
+.PHONY: demo test bench setup clean readme-demo suite
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,14 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/navsvc replay data/seneca --map data/seneca/ortho_0p30m.tif --localizer ncc --report $(REPORT_DIR)/ncc
 	$(VENV)/bin/navsvc replay data/seneca --map data/seneca/ortho_0p30m.tif --localizer sift --report $(REPORT_DIR)/sift
+
+SHARED_FLIGHTS ?= ../shared/data/flights
+SUITE_DIR ?= reports/suite
+
+# every flight of data/seneca and, when that folder exists, $(SHARED_FLIGHTS), with ncc; one table + suite.json
+suite: $(STAMP)
+	$(VENV)/bin/navsvc replay --suite data/seneca $(if $(wildcard $(SHARED_FLIGHTS)),--suite $(SHARED_FLIGHTS)) \
+		--localizer ncc --report $(SUITE_DIR)
 
 readme-demo: $(STAMP)
 	$(PY) -m sim.readme_table README.md $(REPORT_DIR)/ncc/report.json $(REPORT_DIR)/sift/report.json

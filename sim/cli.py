@@ -74,6 +74,8 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
                                                             "the daemon goes)")
     p.add_argument("--compare", metavar="LOC,LOC",
                    help="replay with each of these localizers (comma-separated); one report folder each")
+    p.add_argument("--suite", action="append", metavar="DIR", help="replay every sequence found under DIR "
+                   "(repeatable) with --localizer or --compare; one table, --report/suite.json (sim/suite.py)")
     s = p.add_argument_group("synthetic flight")
     s.add_argument("--synthetic", action="store_true", help="fly a synthetic lawn-mower over --map's valid area")
     s.add_argument("--alt-m", type=float, default=100.0, help="synthetic: height above ground, m (default 100)")
@@ -172,6 +174,10 @@ def _replay(args: argparse.Namespace) -> int:
         raise SimConfigError(f"--compare: unknown localizer(s) {unknown or args.compare!r}; available: "
                              f"{', '.join(available_localizers())}")
     params = _params(args.param)
+    if args.suite:
+        from .suite import suite_command
+        print(suite_command(args, localizers, params))
+        return 0
     loop = ClosedLoopConfig(bias_mps=args.drift_bias_mps, random_walk_mps_per_sqrt_s=args.drift_walk,
                             seed=args.seed, corridor_m=args.corridor_m) if args.closed_loop else None
     with tempfile.TemporaryDirectory(prefix="navsvc-replay-") as tmp:

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
 from pyproj import Geod
 
 from . import metrics as m
@@ -90,6 +91,7 @@ class ReplayReport:
     output: str = "gps_input"  # the position message scored (GPS_INPUT, HIL_GPS or ODOMETRY)
     autopilot_params: dict[str, float] = field(default_factory=dict)  # parameters set over the flavour's defaults
     realtime: bool = False
+    spacing: dict[str, float | None] = field(default_factory=dict)  # median_dt_s / median_distance_m between frames
     cep50_m: float | None = None
     cep95_m: float | None = None
     time_to_first_fix_s: float | None = None
@@ -121,7 +123,10 @@ class ReplayReport:
         cal = self.sigma_calibration.get("within_sigma", {})
         rows = [
             ("sequence", self.sequence), ("localizer", self.localizer),
-            ("frames", str(self.frames)), (f"fixes ({self.output.upper()} received)", str(self.fixes)),
+            ("frames", str(self.frames)),
+            ("frame spacing: median dt s / distance m",
+             f"{fmt(self.spacing.get('median_dt_s'))} / {fmt(self.spacing.get('median_distance_m'))}"),
+            (f"fixes ({self.output.upper()} received)", str(self.fixes)),
             ("unreadable frames", str(self.unreadable_frames)),
             ("error m: mean / median / p95 / max",
              f"{fmt(e['mean'])} / {fmt(e['median'])} / {fmt(e['p95'])} / {fmt(e['max'])}"),
@@ -141,7 +146,7 @@ class ReplayReport:
             ("frames per second", f"{self.fps:.2f}"),
         ]
         if self.rds_mean is not None:
-            rows.insert(9, ("RDS mean (x100)", f"{100 * self.rds_mean:.1f}"))
+            rows.insert(10, ("RDS mean (x100)", f"{100 * self.rds_mean:.1f}"))
         if self.closed_loop:
             c = self.closed_loop
 
@@ -158,6 +163,17 @@ class ReplayReport:
 def geodesic_error_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
     _, _, dist = _GEOD.inv(lon1, lat1, lon2, lat2)
     return float(dist)
+
+
+def frame_spacing(t_s: Sequence[float], lat_deg: Sequence[float], lon_deg: Sequence[float]) -> dict[str, float | None]:
+    """Median time (s) and median geodesic ground distance (m, between the truth positions) from one frame to the
+    next: tells a sparse photo survey from a video-rate flight. ``None`` each with fewer than two frames."""
+    if len(t_s) < 2:
+        return {"median_dt_s": None, "median_distance_m": None}
+    lat, lon = np.asarray(lat_deg, dtype=float), np.asarray(lon_deg, dtype=float)
+    _, _, dist = _GEOD.inv(lon[:-1], lat[:-1], lon[1:], lat[1:])
+    return {"median_dt_s": float(np.median(np.diff(np.asarray(t_s, dtype=float)))),
+            "median_distance_m": float(np.median(dist))}
 
 
 def summarise(errors_m: list[float], frames: int) -> tuple[dict[str, float | None], dict[str, float]]:
@@ -211,4 +227,7 @@ def score(observations: Sequence[FrameObservation], **report_fields) -> ReplayRe
         lock_losses=losses, lock_loss_source=source,
         sigma_calibration=m.sigma_calibration(errors, [r.sigma_m for r in fixed]),
         latency_ms=m.latency_ms([r.latency_ms for r in results]),
-        rds_mean=m.rds_mean([r.rds for r in results]), per_frame=results, **report_fields)
+        rds_mean=m.rds_mean([r.rds for r in results]),
+        spacing=frame_spacing([r.t_s for r in results], [r.truth_lat_deg for r in results],
+                              [r.truth_lon_deg for r in results]),
+        per_frame=results, **report_fields)
