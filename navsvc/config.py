@@ -97,7 +97,13 @@ class EstimatorConfig:
 
     ``hfov_deg`` is copied from ``[camera]`` (or derived from its ``fx``); ``sigma_scale`` maps a localizer name
     to the factor applied to its ``sigma_m`` for the filter, ``report_scale`` to the factor on the reported
-    1-sigma; ``integrity_*`` are the track-integrity monitor's rates and priors (``navsvc/integrity.py``)."""
+    1-sigma; ``integrity_*`` are the track-integrity monitor's rates and priors (``navsvc/integrity.py``).
+
+    Search windows (``navsvc/search.py``): a window's ground side lies in ``[search_side_m, max_search_side_m]``,
+    clamped into the localizer's trained range and capped at the longer side of the map's valid extent (a map
+    smaller than the window is searched whole), and is at least 1.25 x the view's footprint; a window partly off the
+    map is searched on its valid pixels unless they cannot hold one view or less than ``min_valid_fraction`` of its
+    part inside the map's valid extent is valid. The effective bounds are logged at start."""
 
     search_side_m: float = 300.0
     max_search_side_m: float = 600.0

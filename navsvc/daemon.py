@@ -43,7 +43,9 @@ from .errors import FrameError, NavsvcError
 from .estimator import Estimate, Estimator
 from .link import MavlinkConnection, wait_for
 from .localizers import Localizer
+from .preprocess import ground_width_m
 from .publish import LOCAL_OUTPUTS, OutputContext, Publisher
+from .search import footprint_problem, start_position_problem
 from .telemetry import GnssFix, Telemetry, TelemetryBuffer, local_monotonic_us
 from .tracking import TrackState
 from .tracklog import TrackLog
@@ -111,6 +113,11 @@ class NavDaemon:
         e = config.estimator
         self._init_latlon: tuple[float, float] | None = \
             (float(e.init_lat_deg), float(e.init_lon_deg)) if e.init_lat_deg is not None else None
+        bounds = self.estimator.bounds
+        (log.warning if bounds.map_capped else log.info)("%s: %s", mosaic.label, bounds.describe())
+        if self._init_latlon is not None:
+            self._check_start(*self._init_latlon, "configured")
+        self._footprint_checked = False
         connection.add_listener(self.on_message)
 
     # -- telemetry in ----------------------------------------------------------------------------------------------
@@ -126,10 +133,12 @@ class NavDaemon:
                                            math.degrees(msg.pitch))
         elif kind == "GLOBAL_POSITION_INT":
             self.telemetry.update_height(msg.time_boot_ms * 1000, msg.relative_alt / 1000.0, msg.alt / 1000.0)
+            self._check_footprint(msg.relative_alt / 1000.0)
         elif kind == "DISTANCE_SENSOR":
             lo, hi, d = msg.min_distance, msg.max_distance, msg.current_distance  # centimetres
             if msg.orientation == _DOWNWARD and lo < d < hi:
                 self.telemetry.update_rangefinder(msg.time_boot_ms * 1000, d / 100.0)
+                self._check_footprint(d / 100.0)
         elif kind == "GPS_RAW_INT":
             if msg.fix_type >= 3 and not self.estimator.initialised:
                 self.telemetry.update_gnss(GnssFix(int(msg.time_usec), msg.lat / 1e7, msg.lon / 1e7, msg.fix_type))
@@ -153,6 +162,25 @@ class NavDaemon:
     def set_initial_position(self, lat_deg: float, lon_deg: float) -> None:
         """Initialise from this WGS84 position (instead of the autopilot's GNSS) at the next frame's time."""
         self._init_latlon = (float(lat_deg), float(lon_deg))
+        self._check_start(*self._init_latlon, "given")
+
+    # -- start-up checks against the map ---------------------------------------------------------------------------
+    def _check_start(self, lat_deg: float, lon_deg: float, source: str) -> None:
+        """Warn when the start position (WGS84 degrees; ``source``: where it came from) is off the map."""
+        problem = start_position_problem(self.estimator.mosaic, self.estimator.map_extent, lat_deg, lon_deg)
+        if problem is not None:
+            log.warning("%s %s: the search starts off the map", source, problem)
+
+    def _check_footprint(self, alt_agl_m: float) -> None:
+        """Once, at the first usable height above ground (m): warn when the map is smaller than the camera's
+        ground footprint (``[camera] hfov_deg`` at that height)."""
+        if self._footprint_checked or not (math.isfinite(alt_agl_m) and alt_agl_m > 0):
+            return
+        self._footprint_checked = True
+        problem = footprint_problem(self.estimator.map_extent,
+                                    ground_width_m(alt_agl_m, self.estimator.camera.hfov_deg))
+        if problem is not None:
+            log.warning("at %.0f m above ground %s", alt_agl_m, problem)
 
     # -- frames ----------------------------------------------------------------------------------------------------
     def _frame_time_us(self, frame: Frame) -> int | None:
@@ -232,6 +260,7 @@ class NavDaemon:
                 self.stats.not_initialised += 1
                 log.warning("frame %s: no initial position yet (waiting for a GNSS fix)", frame.name)
                 return None
+            self._check_start(gnss.lat_deg, gnss.lon_deg, "GNSS")
             self.estimator.reset(gnss.lat_deg, gnss.lon_deg, t_us)
         try:
             estimate = self.estimator.process(image, t_us, tel)

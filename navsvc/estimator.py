@@ -3,8 +3,9 @@
 Flow per frame: camera model + attitude -> north-up view (``None`` when tilted beyond ``max_tilt_deg``) ->
 prior = constant-velocity Kalman filter (:mod:`navsvc.filter`) predicted to the frame time -> search window(s)
 (:mod:`navsvc.tracking`: one window of side ``2 n_sigma_window sigma + footprint`` around the prior, clamped to
-the localizer's ``window_side_range_m`` and ``[search_side_m, max_search_side_m]``; a coarse grid of windows when
-LOST) -> localizer -> window pixel -> local ENU -> filter update, gated on the innovation's Mahalanobis distance ->
+``[search_side_m, max_search_side_m]``, the localizer's ``window_side_range_m`` and the map's valid extent; a coarse
+grid of windows when LOST; each placed on the map and searched even when partly off it, :mod:`navsvc.search`)
+-> localizer -> window pixel -> local ENU -> filter update, gated on the innovation's Mahalanobis distance ->
 track-integrity update (:mod:`navsvc.integrity`: the probability that the track follows false matches, from the
 frame's outcome and the gate's share of the window) -> :class:`Estimate` from the filter's posterior.
 
@@ -37,8 +38,9 @@ from .filter import ConstantVelocityFilter, FilterState
 from .integrity import TrackIntegrity, false_match_weight, gate_share
 from .localizers import Fix, Localizer
 from .preprocess import UavView, prepare_view
+from .search import centre_on_map, fit_to_view, map_extent, refusal, side_bounds
 from .telemetry import Telemetry
-from .tracking import SearchWindow, TrackMonitor, TrackState, clamp_side, coarse_grid, single_window
+from .tracking import SearchWindow, TrackMonitor, TrackState, coarse_grid, single_window
 
 log = logging.getLogger(__name__)
 
@@ -114,14 +116,11 @@ class Estimator:
         self.integrity = TrackIntegrity(config.integrity_accept_rate, config.integrity_fix_rate,
                                         config.integrity_init_map_risk, config.false_match_prob, config.gate_d2)
         self._last_R = np.eye(2) * config.min_sigma_m ** 2 / 2.0  # the last accepted fix's R, sizes a miss's gate
-        self.side_lo_m, self.side_hi_m = self._side_limits()
-
-    def _side_limits(self) -> tuple[float, float]:
-        lo, hi = self.config.search_side_m, self.config.max_search_side_m
-        rng = getattr(self.localizer, "window_side_range_m", None)
-        if rng is not None:
-            lo, hi = clamp_side(lo, rng[0], rng[1]), clamp_side(hi, rng[0], rng[1])
-        return lo, hi
+        #: the box around the map's valid pixels (local ENU) and the window side bounds it caps
+        self.map_extent = map_extent(mosaic)
+        self.bounds = side_bounds(config.search_side_m, config.max_search_side_m,
+                                  getattr(localizer, "window_side_range_m", None), self.map_extent)
+        self.side_lo_m, self.side_hi_m = self.bounds.lo_m, self.bounds.hi_m
 
     # -- state ------------------------------------------------------------------------------------------------------
     @property
@@ -185,15 +184,17 @@ class Estimator:
         footprint = view.footprint_m
         if state is TrackState.LOST:
             radius = min(cfg.lost_max_radius_m, max(cfg.lost_min_radius_m, cfg.n_sigma_window * prior.sigma_max_m))
-            windows = coarse_grid(prior.east_m, prior.north_m, radius, self.side_hi_m, footprint,
+            windows = coarse_grid(prior.east_m, prior.north_m, radius,
+                                  fit_to_view(self.side_hi_m, footprint, self.bounds), footprint,
                                   cfg.max_search_windows)
         else:
-            windows = [single_window(prior.east_m, prior.north_m, prior.sigma_max_m, cfg.n_sigma_window, footprint,
-                                     self.side_lo_m, self.side_hi_m)]
+            w = single_window(prior.east_m, prior.north_m, prior.sigma_max_m, cfg.n_sigma_window, footprint,
+                              self.side_lo_m, self.side_hi_m)
+            windows = [SearchWindow(w.east_m, w.north_m, fit_to_view(w.side_m, footprint, self.bounds))]
         best: tuple[Fix, float, float] | None = None
         searched: list[tuple[float, float]] = []
         for w in windows:
-            centre = self._inside_map(w.east_m, w.north_m, w.side_m)
+            centre = centre_on_map(w.east_m, w.north_m, w.side_m, self.map_extent)
             # near the map's edges grid windows collapse onto (nearly) the same one: on a map about as wide as the
             # window, clamping from either side leaves centres a metre or two apart (the map's ENU bounding box is
             # a little wider than its grid), which search the same placements; grid windows proper are
@@ -202,7 +203,7 @@ class Estimator:
             if any(math.hypot(centre[0] - e, centre[1] - n) < same_m for e, n in searched):
                 continue
             searched.append(centre)
-            found = self._localize(view, w, t_us)
+            found = self._localize(view, SearchWindow(*centre, w.side_m), t_us)
             if found is not None and (best is None or found[0].confidence > best[0].confidence):
                 best = found
         gated_search = state is not TrackState.LOST
@@ -283,18 +284,19 @@ class Estimator:
         return w * g / 4.0 * S
 
     def _localize(self, view: UavView, w: SearchWindow, t_us: int) -> tuple[Fix, float, float] | None:
-        """Localize in one window (moved inside the map where the map is larger than it); the fix in local ENU
-        metres, or ``None``."""
-        east, north = self._inside_map(w.east_m, w.north_m, w.side_m)
-        lat, lon = self.mosaic.frame.to_latlon(east, north)
+        """Localize in one window (already placed on the map, :func:`navsvc.search.centre_on_map`); the fix in
+        local ENU metres, or ``None`` (``last_outcome`` "map_edge" when the window is not searched)."""
+        lat, lon = self.mosaic.frame.to_latlon(w.east_m, w.north_m)
         try:
             window = self.mosaic.crop(float(lat), float(lon), w.side_m, self.localizer.window_px(w.side_m))
         except MapError as exc:
             log.warning("frame at t=%d us: no map window: %s", t_us, exc)
             self.last_outcome = "map_edge"
             return None
-        if window.valid_fraction < self.config.min_valid_fraction:
-            log.info("frame at t=%d us: window only %.0f %% on the map", t_us, 100 * window.valid_fraction)
+        why = refusal(window.valid_fraction, w.east_m, w.north_m, w.side_m, view.footprint_m, self.map_extent,
+                      self.config.min_valid_fraction)
+        if why is not None:
+            log.info("frame at t=%d us: window not searched: %s", t_us, why)
             self.last_outcome = "map_edge"
             return None
         fix = self.localizer.localize(view, window)
@@ -310,19 +312,6 @@ class Estimator:
         known, and flying the last velocity on carries the search off the map)."""
         p = self.filter.predict(t_us)
         self.filter.reset(p.t_us, p.east_m, p.north_m, p.pos_cov, vel_var=self.config.init_vel_sigma_mps ** 2)
-
-    def _inside_map(self, east_m: float, north_m: float, side_m: float) -> tuple[float, float]:
-        """A window centre shifted so that a window of ``side_m`` lies inside the map's ENU bounds (per axis, where
-        the map is wider than the window, else centred on the map): near an edge the window still covers the most map
-        it can."""
-        bounds = getattr(self.mosaic, "bounds_enu_m", None)
-        if bounds is None:
-            return east_m, north_m
-        e0, n0, e1, n1 = bounds
-        half = side_m / 2.0
-        east_m = min(e1 - half, max(e0 + half, east_m)) if e1 - e0 > side_m else 0.5 * (e0 + e1)
-        north_m = min(n1 - half, max(n0 + half, north_m)) if n1 - n0 > side_m else 0.5 * (n0 + n1)
-        return east_m, north_m
 
     def _miss(self, t_us: int, outcome: str) -> None:
         before = self.track.state

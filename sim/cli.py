@@ -23,6 +23,7 @@ import logging
 import tempfile
 from pathlib import Path
 
+from navsvc.config import load_config
 from navsvc.localizers import available_localizers
 
 from .closed_loop import ClosedLoopConfig
@@ -74,6 +75,9 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
                                                             "the daemon goes)")
     p.add_argument("--compare", metavar="LOC,LOC",
                    help="replay with each of these localizers (comma-separated); one report folder each")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a daemon config key (VALUE in TOML syntax; repeatable), as navsvc run --set, e.g. "
+                        "--set estimator.search_side_m=150")
     p.add_argument("--suite", action="append", metavar="DIR", help="replay every sequence found under DIR "
                    "(repeatable) with --localizer or --compare; one table, --report/suite.json (sim/suite.py)")
     s = p.add_argument_group("synthetic flight")
@@ -178,6 +182,7 @@ def _replay(args: argparse.Namespace) -> int:
         from .suite import suite_command
         print(suite_command(args, localizers, params))
         return 0
+    config = load_config(None, overrides=args.set) if args.set else None
     loop = ClosedLoopConfig(bias_mps=args.drift_bias_mps, random_walk_mps_per_sqrt_s=args.drift_walk,
                             seed=args.seed, corridor_m=args.corridor_m) if args.closed_loop else None
     with tempfile.TemporaryDirectory(prefix="navsvc-replay-") as tmp:
@@ -200,7 +205,7 @@ def _replay(args: argparse.Namespace) -> int:
         for name in localizers:
             report = replay(sequence, map_path, localizer=name, hfov_deg=hfov, autopilot=args.autopilot,
                             autopilot_params=params, output=args.output, realtime=args.realtime,
-                            closed_loop=loop)
+                            closed_loop=loop, config=config)
             print(report.summary_table())
             if args.report:
                 folder = Path(args.report) / name if args.compare else Path(args.report)

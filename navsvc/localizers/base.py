@@ -36,6 +36,13 @@ class Fix:
             raise LocalizerError(f"fix sigma must be a positive number of metres, got {self.sigma_m}")
 
 
+def on_map(window: Window, row: float, col: float) -> bool:
+    """Whether window pixel (row, col) (pixel-corner convention, clamped into the window) is a valid map pixel: a
+    localizer never places a match on off-map or masked pixels (``window.valid`` False)."""
+    n = window.valid.shape[0]
+    return bool(window.valid[min(n - 1, max(0, int(row))), min(n - 1, max(0, int(col)))])
+
+
 class Localizer(abc.ABC):
     """Finds a north-up UAV view inside a north-up map window."""
 

@@ -45,7 +45,7 @@ from model.fastpath import PATHS, auto_path, make_runner
 
 from ..errors import LocalizerError
 from ..preprocess import UavView
-from .base import Fix, Localizer, register_localizer
+from .base import Fix, Localizer, on_map, register_localizer
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +70,15 @@ def _resize(image: np.ndarray, size: int) -> np.ndarray:
         return image
     interp = cv2.INTER_AREA if image.shape[0] > size else cv2.INTER_LINEAR
     return cv2.resize(image, (size, size), interpolation=interp)
+
+
+def _mask_off_map(cls: torch.Tensor, valid: np.ndarray) -> torch.Tensor:
+    """Heatmap logits ``(B, 1, H, W)`` with the cells over invalid (off-map) window pixels pushed far down, so that
+    no peak, nor a side peak of the confidence, lies off the map."""
+    h, w = cls.shape[-2:]
+    keep = valid if valid.shape == (h, w) else \
+        cv2.resize(valid.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    return cls.masked_fill(torch.from_numpy(~keep).to(cls.device), -1e4)
 
 
 def _to_tensor(image: np.ndarray) -> torch.Tensor:
@@ -154,7 +163,8 @@ class OsfpiLocalizer(Localizer):
         uav_t = _to_tensor(_resize(view.image, self.uav_size)).to(self.device)
         sat_t = _to_tensor(_resize(sat, self.sat_size)).to(self.device)
         out = self._run(uav_t, sat_t)
-        return out.cls, out.offset
+        cls = out.cls if window.valid.all() else _mask_off_map(out.cls, window.valid)
+        return cls, out.offset
 
     def _confidence(self, filtered: np.ndarray, peak_r: int, peak_c: int) -> float:
         p1 = float(filtered[peak_r, peak_c])
@@ -173,6 +183,8 @@ class OsfpiLocalizer(Localizer):
         scale = window.size_px / self.sat_size
         row = (float(rc_index[0]) + 0.5) * scale
         col = (float(rc_index[1]) + 0.5) * scale
+        if not on_map(window, row, col):  # the filtered peak (or its offset) can still step off the map's edge
+            return None
         m_per_net_px = window.m_per_px * window.size_px / self.sat_size
         sigma_m = self.sigma_px * m_per_net_px / max(confidence, 0.05)
         return Fix(row=row, col=col, confidence=confidence, sigma_m=sigma_m)

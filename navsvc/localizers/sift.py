@@ -15,7 +15,7 @@ import numpy as np
 from maps import Window
 
 from ..preprocess import UavView
-from .base import Fix, Localizer, register_localizer
+from .base import Fix, Localizer, on_map, register_localizer
 
 
 @register_localizer("sift")
@@ -57,8 +57,8 @@ class SiftLocalizer(Localizer):
             return None
         centre = np.float32([[[tpl_px / 2.0, tpl_px / 2.0]]])  # pixel-corner convention: centre of the view
         x, y = cv2.perspectiveTransform(centre, h)[0, 0]
-        if not (0 <= x <= window.size_px and 0 <= y <= window.size_px):
-            return None
+        if not (0 <= x <= window.size_px and 0 <= y <= window.size_px) or not on_map(window, float(y), float(x)):
+            return None  # outside the window, or over off-map pixels: the view's centre is not on the map
         sel = inlier_mask.ravel() > 0
         proj = cv2.perspectiveTransform(src[sel], h)
         rms_px = float(np.sqrt(np.mean(np.sum((proj - dst[sel]) ** 2, axis=-1))))

@@ -1,6 +1,6 @@
 """The integrity rule: when the estimate is not trustworthy — the track DEGRADED, LOST or not yet acquired, a
-low-confidence fix, a track whose integrity risk (navsvc.integrity) is too high, a search window mostly off the valid
-map, the camera tilted too far — no GPS_INPUT (or
+low-confidence fix, a track whose integrity risk (navsvc.integrity) is too high, a search window mostly over a hole
+in the map, the camera tilted too far — no GPS_INPUT (or
 HIL_GPS) with fix_type >= 3 and no ODOMETRY with quality > 0 is sent. Each condition on its own, with a control
 that sends a good fix, so that every test can fail."""
 
@@ -134,11 +134,13 @@ def test_a_low_confidence_fix_is_sent_only_as_no_fix(textured_map, udp_rig):
 
 
 @pytest.fixture
-def half_masked_map(tmp_path):
-    """The 200 m textured map with only its western half valid (GDAL mask), and an unmasked copy for the camera."""
+def holed_map(tmp_path):
+    """The 200 m textured map valid (GDAL mask) only over its western 80 m and a 5 m strip along its eastern edge:
+    its valid extent is the whole map, with a 115 m hole; and an unmasked copy for the camera."""
     image = texture(400, 400)
     mask = np.zeros((400, 400), np.uint8)
-    mask[:, :200] = 1
+    mask[:, :160] = 1
+    mask[:, 390:] = 1
     masked = write_geotiff(tmp_path / "masked.tif", image, ORIGIN_E, ORIGIN_N, 0.5, UTM17_EPSG, mask=mask)
     full = write_geotiff(tmp_path / "full.tif", image, ORIGIN_E, ORIGIN_N, 0.5, UTM17_EPSG)
     return masked, full
@@ -146,10 +148,10 @@ def half_masked_map(tmp_path):
 
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("min_valid_fraction, sent", [(0.5, False), (0.05, True)], ids=["refused", "control"])
-def test_a_window_mostly_off_the_valid_map_gives_no_fix(half_masked_map, udp_rig, min_valid_fraction, sent):
-    masked, full = half_masked_map
+def test_a_window_mostly_over_a_hole_in_the_map_gives_no_fix(holed_map, udp_rig, min_valid_fraction, sent):
+    masked, full = holed_map
     rig = udp_rig(masked, outputs=("gps_input", "odometry"), min_valid_fraction=min_valid_fraction)
-    lat, lon = rig.latlon(-50.0, 0.0)  # inside the valid half; the 300 m window is < 50 % valid
+    lat, lon = rig.latlon(-60.0, 0.0)  # inside the valid west; the window (the whole map) is ~40 % valid
     with Mosaic(full) as unmasked:  # the camera sees the ground, mask or not
         image = unmasked.crop(lat, lon, 60.0, VIEW_PX).image
     rig.ap.heartbeat()
@@ -159,7 +161,7 @@ def test_a_window_mostly_off_the_valid_map_gives_no_fix(half_masked_map, udp_rig
     time.sleep(0.2)
     if sent:
         assert wait_for(lambda: len(rig.gps_inputs()) == 1, 3.0)
-        assert rig.gps_inputs()[0].fix_type == 3 and rig.error_m(rig.gps_inputs()[0], de_m=-50.0) < 1.0
+        assert rig.gps_inputs()[0].fix_type == 3 and rig.error_m(rig.gps_inputs()[0], de_m=-60.0) < 1.0
     else:
         assert rig.gps_inputs() == [] and rig.ap.of("ODOMETRY") == []
         assert rig.daemon.estimator.last_outcome == "map_edge"

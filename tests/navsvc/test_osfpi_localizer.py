@@ -136,3 +136,23 @@ def test_construction_warms_the_inference_path_up(tiny_weights, monkeypatch):
     assert shapes == [((1, 3, loc.uav_size, loc.uav_size), (1, 3, loc.sat_size, loc.sat_size))]
     loc.localize(UavView(image=texture(80, 80, seed=2), footprint_m=100.0), make_window(384, 300.0))
     assert len(shapes) == 2
+
+
+def test_no_match_is_placed_on_off_map_pixels(tiny_weights):
+    """Two equal peaks, one over the window's invalid (off-map) half: the fix is the one on the map, and the masked
+    peak no longer makes it ambiguous; with the only peak off the map, the fix (osfpi always gives one by default) is
+    on the map with confidence 0."""
+    loc = create_localizer("osfpi", weights=str(tiny_weights), bf16=False)
+    loc.net = _PeakNet([(100, 50), (300, 300)])
+    full = make_window(384, 300.0)
+    valid = np.ones((384, 384), bool)
+    valid[:, :192] = False
+    half = Window(image=full.image, valid=valid, georef=full.georef, center_lat_deg=46.5, center_lon_deg=9.8,
+                  side_m=300.0)
+    view = UavView(image=texture(64, 64, seed=3), footprint_m=80.0)
+    assert loc.localize(view, full).confidence < 0.05  # the control: ambiguous on a whole window
+    fix = loc.localize(view, half)
+    assert fix.col > 192 and fix.row == pytest.approx(300.25 + 0.5) and fix.confidence > 0.95
+    loc.net = _PeakNet([(100, 50)])
+    flat = loc.localize(view, half)
+    assert flat.col > 192 and flat.confidence == 0.0
