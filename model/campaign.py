@@ -171,6 +171,7 @@ def seed_run_dir(run_dir: Path, snapshot_dir: Path) -> None:
 
 # -- stretches -----------------------------------------------------------------------------------------------------
 def read_stretches(path: Path) -> list[dict[str, str]]:
+    """Rows of a CSV file with a header (``stretches.csv``, ``val.csv``) as dicts; [] when absent."""
     if not path.is_file():
         return []
     with open(path, newline="", encoding="utf-8") as fh:

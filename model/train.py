@@ -53,8 +53,9 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         rasters = [load_ground_raster(p, cfg.m_per_px) for p in expand_maps(cfg.maps)]
         log.info("training maps: %s", ", ".join(f"{r.name} {r.shape}" for r in rasters))
-        sizes = dict(uav_px=cfg.uav_px, sat_px=cfg.sat_px)
-        self.samplers = {name: PairSampler(rasters, profile=name, **sizes) for name in {cfg.profile, "mild"}}
+        sizes = dict(uav_px=cfg.uav_px, sat_px=cfg.sat_px, matched_scale=cfg.matched_scale)
+        profiles = {cfg.profile, "mild"} if cfg.mild_fraction > 0 else {cfg.profile}
+        self.samplers = {name: PairSampler(rasters, profile=name, **sizes) for name in profiles}
         kwargs = dict(cfg.model_kwargs)
         if (cfg.uav_px, cfg.sat_px) != (96, 384):
             kwargs.update(uav_size=cfg.uav_px, sat_size=cfg.sat_px)
@@ -292,7 +293,7 @@ class Trainer:
         if vfile.tell() == 0:
             vw.writerow(["step", "samples", "elapsed_s", "rds", "median_m", "ma3", "ma5", "ma10", "ma20", "ma30",
                          "ma40", "ma50"])
-        if self.step == 0 and self.val:
+        if self.val and not self._has_val_row(self.step):  # a new curve (or a new campaign) starts with a point
             self._log_val(vw, vfile)
         last_ckpt = time.monotonic()
         window_t, window_n = time.monotonic(), 0
@@ -328,6 +329,10 @@ class Trainer:
             if tty:
                 sys.stderr.write("\n")
         return path
+
+    def _has_val_row(self, step: int) -> bool:
+        rows = campaign.read_stretches(self.out / "val.csv")  # any CSV with a header
+        return any(r.get("step") == str(step) for r in rows)
 
     def _progress_line(self, row: dict, sps: float, tty: bool) -> None:
         """Step, loss, samples/s and ETA: one rewritten line on a terminal, a log line every 10 intervals else."""

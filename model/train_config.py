@@ -39,6 +39,7 @@ class TrainConfig:
     checkpoint_minutes: float = 10.0
     threads: int | None = None
     model_kwargs: dict = field(default_factory=dict)
+    matched_scale: bool = False  # windows at the view's ground resolution (side = footprint * sat_px / uav_px)
     precision: str = "auto"  # CPU autocast: auto (bf16 where the CPU has fast bf16, else fp32), fp32, bf16
     teacher_weight: float = 0.0  # weight of the XFeat distillation loss (0: off)
     teacher_stages: tuple[int, ...] = (0, 1)  # backbone stages distilled (0: stride 4, 1: stride 8)

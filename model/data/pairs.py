@@ -4,7 +4,9 @@ Geometry (raster index coordinates: the centre of pixel (r, c) is at (r, c); "co
 - a UAV position is drawn uniformly over the raster's valid area;
 - the UAV view is a nadir view of a ``footprint_m`` square around it, rotated by a yaw error, scaled by a scale
   error and keystoned by a small tilt (a homography), then photometrically shifted (``augment``);
-- the satellite window has a side drawn in ``sat_side_m`` and its centre offset from the UAV position uniformly
+- the satellite window has a side drawn in ``sat_side_m`` (with ``matched_scale``: the side at which the window has the
+  view's ground resolution, ``footprint * sat_px / uav_px``, as a localizer that knows the footprint feeds it) and its
+  centre offset from the UAV position uniformly
   within +-``max_offset_frac`` of the side (the authors' crop rule); off-map and masked pixels are filled with the
   map's mean colour;
 - with a profile's ``time_*`` fields the satellite window is changed as the ground changes over the years
@@ -111,7 +113,8 @@ class PairSampler:
 
     def __init__(self, rasters: Sequence[GroundRaster], profile: str | ShiftProfile = "hard", uav_px: int = 96,
                  sat_px: int = 384, footprint_m: tuple[float, float] = (60.0, 140.0),
-                 sat_side_m: tuple[float, float] = (180.0, 463.0), max_offset_frac: float = 0.425):
+                 sat_side_m: tuple[float, float] = (180.0, 463.0), max_offset_frac: float = 0.425,
+                 matched_scale: bool = False):
         if not rasters:
             raise DataError("no rasters to sample pairs from")
         self.pyramids = [_Pyramid(r) for r in rasters]
@@ -123,6 +126,7 @@ class PairSampler:
         self.uav_px, self.sat_px = int(uav_px), int(sat_px)
         self.footprint_m, self.sat_side_m = footprint_m, sat_side_m
         self.max_offset_frac = float(max_offset_frac)
+        self.matched_scale = bool(matched_scale)
         self._valid_idx = [np.flatnonzero(r.valid.ravel()) for r in rasters]
         self._time = (TimeGapPool([pyr.levels[0][1] for pyr in self.pyramids], [r.valid for r in rasters])
                       if self.profile.has_time_gap else None)
@@ -156,6 +160,8 @@ class PairSampler:
         cx, cy = cv2.perspectiveTransform(np.float32([[[n / 2.0, n / 2.0]]]), h)[0, 0]
         uav_rc = (float(cy), float(cx))
         side_m = rng.uniform(*self.sat_side_m)
+        if self.matched_scale:  # the window at the view's ground resolution: side = footprint * sat_px / uav_px
+            side_m = foot_px * m * self.sat_px / self.uav_px
         side_px = side_m / m
         off = rng.uniform(-self.max_offset_frac, self.max_offset_frac, 2) * side_px
         sat_c = (uav_rc[0] - off[0], uav_rc[1] - off[1])
