@@ -85,11 +85,16 @@ class Trainer:
         self.elapsed_s = 0.0
         self.rewarm_from: int | None = None
         self.resumed_from = "scratch"
-        self.use_bf16 = self.device.type == "cpu" and (
-            cfg.precision == "bf16" or (cfg.precision == "auto" and bf16_supported()))
-        self.precision = "amp-fp16" if self.device.type == "cuda" else ("bf16" if self.use_bf16 else "fp32")
-        self.use_amp = self.device.type == "cuda"
-        self.scaler = torch.amp.GradScaler("cuda") if self.use_amp else None
+        cuda = self.device.type == "cuda"
+        if cuda:  # bf16 autocast where the GPU has it (no loss scaling needed), else fp16 with a GradScaler
+            self.use_bf16 = cfg.precision != "fp32" and torch.cuda.is_bf16_supported()
+            self.use_amp = cfg.precision != "fp32"
+        else:
+            self.use_bf16 = cfg.precision == "bf16" or (cfg.precision == "auto" and bf16_supported())
+            self.use_amp = False
+        self.precision = ("amp-bf16" if self.use_bf16 else "amp-fp16" if self.use_amp else "fp32") if cuda else \
+            ("bf16" if self.use_bf16 else "fp32")
+        self.scaler = torch.amp.GradScaler("cuda") if self.use_amp and not self.use_bf16 else None
         self._stop = False
         self._stretch_start_s = 0.0
 
