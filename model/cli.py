@@ -2,7 +2,8 @@
 
 ``info_main`` implements ``navsvc model info --arch NAME [--json]``; ``table_main`` prints the README's
 markdown table of every variant beside the paper's numbers. ``python -m model.cli {info,table} ...`` runs them
-without the ``navsvc`` entry point.
+without the ``navsvc`` entry point. Importing this module (what :func:`register` needs) does not import torch:
+the commands import :mod:`model.complexity` and the networks when they run.
 """
 
 from __future__ import annotations
@@ -11,11 +12,13 @@ import argparse
 import json
 import logging
 import sys
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
-from model.complexity import COUNTED, Complexity, measure
 from model.errors import ModelError
 from model.registry import ModelSpec, create_model, get_spec, list_models
+
+if TYPE_CHECKING:
+    from model.complexity import Complexity
 
 logger = logging.getLogger(__name__)
 
@@ -24,6 +27,8 @@ LAYER_CONVENTION = ("conv/linear layers only (thop convention of the published t
 
 
 def _info_dict(spec: ModelSpec, c: Complexity) -> dict[str, Any]:
+    from model.complexity import COUNTED
+
     g = 1e9
     out: dict[str, Any] = {
         "arch": spec.name,
@@ -65,12 +70,14 @@ def _info_text(d: dict[str, Any]) -> str:
     lines.append(f"GMac, all matrix products (attention and correlation included): {d['gmac']:.3f}"
                  + (f"   ({paper['gmac_rel_diff']:+.2%} vs paper)" if paper else ""))
     lines += [f"  {k:<9} {v:>9.3f}" for k, v in d["gmac_by_part"].items()]
-    lines.append(f"counted: {COUNTED}")
+    lines.append(f"counted: {d['counted']['gmac']}")
     return "\n".join(lines)
 
 
 def info(arch: str, uav_size: int | None = None, sat_size: int | None = None) -> dict[str, Any]:
     """Measure variant ``arch`` at its (or the given) input sizes; returns the JSON-able info dict."""
+    from model.complexity import measure
+
     spec = get_spec(arch)
     net = create_model(arch)
     return _info_dict(spec, measure(net, uav_size, sat_size))
@@ -97,6 +104,8 @@ def info_main(argv: Sequence[str]) -> int:
 
 def markdown_table(archs: Sequence[str] | None = None) -> str:
     """Markdown table of every variant: measured params and GMac beside the paper's numbers."""
+    from model.complexity import COUNTED, measure
+
     rows = ["| variant | inputs (UAV/sat) | params (M) | paper params (M) | GMac conv/linear | paper GMac "
             "| GMac all matmuls |", "|---|---|---|---|---|---|---|"]
     names = list(archs) if archs else sorted(list_models(), key=lambda n: get_spec(n).ours)

@@ -1,4 +1,6 @@
-"""``navsvc train``: train a zoo variant on rendered pairs (see :mod:`model.train`)."""
+"""``navsvc train``: train a zoo variant on rendered pairs (see :mod:`model.train`).
+
+Registering the command imports nothing heavy: :mod:`model.train` (torch) is imported when it runs."""
 
 from __future__ import annotations
 
@@ -7,7 +9,6 @@ import dataclasses
 import logging
 
 from model.errors import ModelError
-from model.train import Trainer, TrainConfig, export_weights
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +37,8 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from model.train import Trainer, TrainConfig, export_weights
+
     cfg = TrainConfig.from_json(args.config) if args.config else TrainConfig()
     over = {"arch": args.arch, "maps": tuple(args.maps) if args.maps else None, "val_map": args.val_map,
             "out_dir": args.out, "steps": args.steps, "minutes": args.minutes, "batch_size": args.batch_size,

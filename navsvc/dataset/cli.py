@@ -1,5 +1,5 @@
 """``navsvc dataset ul14``: write a UL14-layout dataset from an orthophoto (registered through the
-``navsvc.commands`` entry point)."""
+``navsvc.commands`` entry point; :mod:`.ul14_writer`, which imports torch, loads when the command runs)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,6 @@ import logging
 
 from model.data.augment import PROFILES
 from model.errors import ModelError
-
-from .ul14_writer import DatasetError, generate_ul14
 
 log = logging.getLogger(__name__)
 
@@ -37,10 +35,12 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
     u.add_argument("--sat-px", type=int, help="satellite crop size (default: test 768, train 1280)")
     u.add_argument("--overwrite", action="store_true", help="replace an existing <OUT>/<split> folder")
     u.set_defaults(func=_ul14)
-    return (DatasetError, ModelError)
+    return (ModelError,)  # DatasetError is a NavsvcError, which navsvc.cli reports
 
 
 def _ul14(args: argparse.Namespace) -> int:
+    from .ul14_writer import generate_ul14
+
     n = args.positions if args.positions is not None else (None if args.photos else 200)
     s = generate_ul14(args.map, args.out, n_positions=n, profile=args.profile, photos_dir=args.photos,
                       gps_csv=args.gps, hfov_deg=args.hfov_deg, seed=args.seed, split=args.split,

@@ -1,8 +1,16 @@
-"""Localizers, registered by name: ``ncc`` and ``sift`` (classical baselines) and ``osfpi`` (the network)."""
+"""Localizers, registered by name: ``ncc`` and ``sift`` (classical baselines) and ``osfpi`` (the network).
 
-from .base import Fix, Localizer, available_localizers, create_localizer, register_localizer
+``ncc`` and ``sift`` (OpenCV and NumPy) are imported here; ``osfpi`` is registered by name and its module (torch,
+``model``) is imported when the first one is created, so that listing the localizers, the CLI and an ``ncc``/``sift``
+daemon never import torch (``tests/test_layering.py`` checks it).
+"""
+
+from .base import (Fix, Localizer, available_localizers, create_localizer, localizer_class, register_lazy_localizer,
+                   register_localizer)
 from . import ncc as _ncc  # noqa: F401  (registers "ncc")
 from . import sift as _sift  # noqa: F401  (registers "sift")
-from . import osfpi as _osfpi  # noqa: F401  (registers "osfpi")
 
-__all__ = ["Fix", "Localizer", "available_localizers", "create_localizer", "register_localizer"]
+register_lazy_localizer("osfpi", "navsvc.localizers.osfpi")
+
+__all__ = ["Fix", "Localizer", "available_localizers", "create_localizer", "localizer_class",
+           "register_lazy_localizer", "register_localizer"]

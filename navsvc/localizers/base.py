@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import abc
+import importlib
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -80,6 +81,9 @@ class Localizer(abc.ABC):
 
 
 _REGISTRY: dict[str, Callable[..., Localizer]] = {}
+#: localizers named before their module is imported: name -> module whose import registers it (torch-based ones,
+#: so that listing the names, or running ``ncc``, never imports torch)
+_LAZY: dict[str, str] = {}
 
 
 def register_localizer(name: str) -> Callable[[type[Localizer]], type[Localizer]]:
@@ -90,21 +94,44 @@ def register_localizer(name: str) -> Callable[[type[Localizer]], type[Localizer]
             raise LocalizerError(f"localizer name registered twice: {name!r}")
         cls.name = name
         _REGISTRY[name] = cls
+        _LAZY.pop(name, None)
         return cls
 
     return deco
 
 
+def register_lazy_localizer(name: str, module: str) -> None:
+    """Name a localizer whose ``module`` (which registers ``name`` with :func:`register_localizer`) is imported only
+    when the first one is created (:func:`localizer_class`)."""
+    if name in _REGISTRY or name in _LAZY:
+        raise LocalizerError(f"localizer name registered twice: {name!r}")
+    _LAZY[name] = module
+
+
 def available_localizers() -> list[str]:
-    return sorted(_REGISTRY)
+    """Every registered name, imported or not."""
+    return sorted({*_REGISTRY, *_LAZY})
+
+
+def localizer_class(name: str) -> Callable[..., Localizer]:
+    """The factory registered as ``name``, importing its module first when it was registered lazily."""
+    module = _LAZY.get(name)
+    if module is not None and name not in _REGISTRY:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise LocalizerError(f"localizer {name!r} is not usable here: importing {module} failed: {exc}") from exc
+        if name not in _REGISTRY:
+            raise LocalizerError(f"localizer {name!r}: importing {module} did not register it")
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise LocalizerError(f"unknown localizer {name!r}; available: {', '.join(available_localizers())}") from None
 
 
 def create_localizer(name: str, **options: object) -> Localizer:
     """Build a registered localizer; unknown names and options raise :class:`LocalizerError`."""
-    try:
-        factory = _REGISTRY[name]
-    except KeyError:
-        raise LocalizerError(f"unknown localizer {name!r}; available: {', '.join(available_localizers())}") from None
+    factory = localizer_class(name)
     try:
         return factory(**options)
     except TypeError as exc:

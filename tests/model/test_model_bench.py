@@ -27,8 +27,12 @@ def test_profile_cli_refuses_an_unknown_path(capsys):
 
 def test_inference_measures_the_roofline_between_the_timed_rounds(monkeypatch):
     """The matmul probes run once per round, after the paths (so machine drift moves both alike); the roofline is
-    their median and every path's ratio is taken against it."""
+    their median and every path's ratio is taken against it. A stub runner stands in for the network: the bookkeeping
+    is under test, not the network (whose 18 forward passes made this 25 s on a loaded 2-core machine)."""
+    import torch
+
     import model.bench as bench
+    from model.base import FPIOutput
 
     calls: list[str] = []
     rates = iter([1.0, 0.5, 2.0, 3.0, 1.5, 9.0])  # fp32, bf16 alternating per round: bf16 probes 0.5, 3.0, 9.0
@@ -43,6 +47,15 @@ def test_inference_measures_the_roofline_between_the_timed_rounds(monkeypatch):
         calls.append("paths")
         return real_time_ms(fn, runs, warmup)
 
+    def stub_runner(net, path):
+        def run(uav, sat):
+            cls = torch.zeros(1, 1, 16, 16)
+            cls[0, 0, 5, 7] = 1.0
+            return FPIOutput(cls, torch.zeros(1, 2, 16, 16))
+        return run
+
+    monkeypatch.setattr(bench, "create_model", lambda name: torch.nn.Identity())
+    monkeypatch.setattr(bench, "make_runner", stub_runner)
     monkeypatch.setattr(bench, "matmul_tflops", fake_probe)
     monkeypatch.setattr(bench, "_time_ms", timed)
     res = bench.inference(["fp32"], runs=3, macs=int(1.5e9), rounds=3)

@@ -34,25 +34,43 @@ def test_fp32_runner_is_the_network(tiny):
     assert torch.equal(out.cls, ref.cls) and torch.equal(out.offset, ref.offset)
 
 
-@pytest.mark.parametrize("path", ["bf16", "bf16_cl", pytest.param("compile", marks=pytest.mark.skipif(
-    not compiler_available(), reason="torch.compile needs a C++ compiler"))])
-def test_bf16_runners_stay_close_and_leave_the_network_alone(tiny, path):
+#: why ``compile`` is skipped where it is: it is the ``bf16`` autocast path compiled, a path for CPUs with fast bf16
+COMPILE_SKIP = ("torch.compile needs a C++ compiler (g++/clang++)" if not compiler_available() else
+                "no fast bf16 on this CPU (AMX / AVX-512-bf16): 'compile' is the bf16 autocast network compiled, which "
+                "auto never picks here and whose Inductor build takes minutes on a loaded 2-core machine; the path "
+                "this CPU uses is checked by the [auto] case")
+HAS_COMPILE_PATH = compiler_available() and bf16_supported()
+
+
+def _tolerance(path: str, spread: float) -> float:
+    """Mean |logit - float32 logit| a path may show: a few roundings of its compute dtype (bf16: eps 2^-7, i.e.
+    2^-8 relative rounding; float32: eps 1.2e-7) times the logits' spread."""
+    dtype = torch.float32 if (auto_path("cpu") if path == "auto" else path) == "fp32" else torch.bfloat16
+    return 4 * torch.finfo(dtype).eps * spread
+
+
+@pytest.mark.parametrize("path", ["bf16", "bf16_cl", "auto", pytest.param("compile", marks=pytest.mark.skipif(
+    not HAS_COMPILE_PATH, reason=COMPILE_SKIP))])
+def test_runners_stay_close_and_leave_the_network_alone(tiny, path):
+    """Every path reproduces float32 to its own precision (the tiny network makes bf16 cheap even where bf16 is
+    emulated) and works on a copy of the network."""
     uav, sat = _inputs()
     before = {k: v.clone() for k, v in tiny.state_dict().items()}
     ref = make_runner(tiny, "fp32")(uav, sat)
     out = make_runner(tiny, path)(uav, sat)
     assert out.cls.dtype == torch.float32 and out.cls.shape == ref.cls.shape
-    # bf16 has an 8-bit mantissa: logits agree to a few per cent of their spread, not bit for bit
-    spread = float(ref.cls.std())
-    assert float((out.cls - ref.cls).abs().mean()) < 0.1 * spread
+    err = float((out.cls - ref.cls).abs().mean())
+    assert err <= _tolerance(path, float(ref.cls.std())), (path, err, float(ref.cls.std()))
     assert all(torch.equal(v, tiny.state_dict()[k]) for k, v in before.items())
     assert next(tiny.parameters()).dtype == torch.float32
 
 
-@pytest.mark.skipif(not compiler_available(), reason="torch.compile needs a C++ compiler")
+@pytest.mark.skipif(not HAS_COMPILE_PATH, reason=COMPILE_SKIP)
 def test_compile_path_has_the_autocast_numerics(tiny):
-    """``compile`` is the ``bf16`` autocast network compiled: its logits sit much closer to ``bf16``'s than to the
-    bf16-residual ``bf16_cl``'s, and the FFT correlation stays outside the compiled graph (a graph break)."""
+    """``compile`` is the ``bf16`` autocast network compiled: it deviates from float32 by a bf16-sized amount (a
+    float32 graph would sit ~1e-7 relative from it), no more than autocast itself does on this CPU, and its distance to
+    autocast stays within autocast's own error budget (two bf16 roundings of the same float32 function, fused
+    differently); the FFT correlation stays outside the compiled graph (a graph break)."""
     import torch._dynamo.utils as dynamo_utils
 
     uav, sat = _inputs(2)
@@ -60,9 +78,16 @@ def test_compile_path_has_the_autocast_numerics(tiny):
     comp = make_runner(tiny, "compile")(uav, sat)
     breaks = " ".join(dynamo_utils.counters["graph_break"])
     assert "_fft_correlate" in breaks
-    amp, cl = make_runner(tiny, "bf16")(uav, sat), make_runner(tiny, "bf16_cl")(uav, sat)
-    to_amp = float((comp.cls - amp.cls).abs().mean())
-    assert to_amp < 0.5 * float((cl.cls - amp.cls).abs().mean())
+    ref, amp = make_runner(tiny, "fp32")(uav, sat), make_runner(tiny, "bf16")(uav, sat)
+
+    def dist(a, b) -> float:
+        return float((a.cls - b.cls).abs().mean())
+
+    amp_err, comp_err, to_amp = dist(amp, ref), dist(comp, ref), dist(comp, amp)
+    numbers = dict(amp_to_fp32=amp_err, compile_to_fp32=comp_err, compile_to_amp=to_amp)
+    assert amp_err > 0, numbers
+    assert 0.25 * amp_err < comp_err <= 2 * amp_err, numbers
+    assert to_amp <= 2 * amp_err, numbers
 
 
 def test_unknown_path_is_refused(tiny):

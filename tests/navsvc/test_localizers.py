@@ -73,6 +73,26 @@ def test_registry():
         create_localizer("ncc", not_an_option=1)
 
 
+def test_lazy_registry_names_a_localizer_before_importing_it(monkeypatch):
+    """osfpi (and xfeat) are listed without importing their modules (torch); a lazy name whose module is missing, or
+    does not register it, fails with a LocalizerError naming the localizer and the module."""
+    from navsvc.localizers import base, localizer_class, register_lazy_localizer
+
+    assert {"ncc", "osfpi", "sift"} <= set(available_localizers())
+    monkeypatch.setattr(base, "_LAZY", dict(base._LAZY))
+    register_lazy_localizer("ghost", "navsvc.localizers.no_such_module")
+    assert "ghost" in available_localizers()
+    with pytest.raises(LocalizerError, match=r"'ghost' is not usable here: importing navsvc.localizers.no_such_mod"):
+        create_localizer("ghost")
+    register_lazy_localizer("mute", "navsvc.localizers.ncc")  # imports, but registers only "ncc"
+    with pytest.raises(LocalizerError, match=r"'mute': importing navsvc.localizers.ncc did not register it"):
+        localizer_class("mute")
+    with pytest.raises(LocalizerError, match="registered twice: 'ncc'"):
+        register_lazy_localizer("ncc", "navsvc.localizers.ncc")
+    assert localizer_class("osfpi").__module__ == "navsvc.localizers.osfpi"  # imported on first use
+    assert "osfpi" in base._REGISTRY and "osfpi" not in base._LAZY
+
+
 def test_ncc_threads_give_the_same_fix_as_one_thread_and_are_validated(textured_map):
     from maps import Mosaic
     from navsvc.errors import ConfigError
