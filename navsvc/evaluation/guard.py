@@ -46,10 +46,10 @@ class GuardResult:
 
 
 def _positions_px(loc: OsfpiLocalizer, view: UavView, window) -> np.ndarray:
-    """Post-processed positions in network pixels of the ``sat_size`` window: row 0 the peak (``no_offset``), row 1
-    the offset-refined position when the network has an offset head (NaN where a variant gave no fix)."""
+    """Post-processed positions in network pixels of the satellite input (``net_sat_px``): row 0 the peak
+    (``no_offset``), row 1 the offset-refined position when the network has an offset head (NaN where a variant gave no fix)."""
     variants = loc.localize_variants(view, window)
-    scale = window.size_px / loc.sat_size
+    scale = window.size_px / loc.net_sat_px(view, window)
     rows = []
     for name in ("no_offset", "offset"):
         if name in variants:

@@ -26,6 +26,7 @@ fp16) or a training checkpoint (``{"model", "config", ...}``); both are read wit
 from __future__ import annotations
 
 import logging
+import math
 import os
 import time
 from pathlib import Path
@@ -96,7 +97,13 @@ class OsfpiLocalizer(Localizer):
     means ``path="fp32"``, ``True`` means ``"bf16_cl"``, ``"auto"`` leaves ``path`` alone;
     ``device``: ``"cpu"``, ``"cuda"`` or None (CUDA when available); ``exclusion_frac``: side-peak exclusion radius
     as a fraction of ``sat_size``; ``sigma_px``: 1-sigma error of a fully confident peak in network pixels;
-    ``min_confidence``: below it no fix is returned (default 0: always a fix, as the paper evaluates).
+    ``min_confidence``: below it no fix is returned (default 0: always a fix, as the paper evaluates);
+    ``scale_match``: resample the window so that it has the UAV input's ground resolution (``footprint_m /
+    uav_size``), i.e. the satellite input is ``side_m * uav_size / footprint_m`` pixels (a multiple of 32 within
+    ``[min_sat_px, max_sat_px]``) instead of always ``sat_size``: the network then compares the two views at one
+    scale, as template matching does (on 64 Susch hard pairs with a 100 m footprint in a 400 m window, the shipped
+    ``osfpi_s`` scores RDS 88.5 at matched scale against 56.8 over the training mix of scales); needs the view's
+    footprint (``needs_footprint``).
     """
 
     needs_footprint = False
@@ -106,7 +113,8 @@ class OsfpiLocalizer(Localizer):
     def __init__(self, weights: str | os.PathLike[str] | None = None, arch: str | None = None,
                  use_offset: bool = True, threads: int | None = None, bf16: bool | str = "auto",
                  device: str | None = None, path: str = "auto", exclusion_frac: float = 0.1, sigma_px: float = 3.0,
-                 min_confidence: float = 0.0):
+                 min_confidence: float = 0.0, scale_match: bool = False, min_sat_px: int = 128,
+                 max_sat_px: int = 768):
         if bf16 not in ("auto", True, False):
             raise LocalizerError(f"bf16 must be 'auto', True or False, got {bf16!r}")
         if threads:
@@ -127,6 +135,16 @@ class OsfpiLocalizer(Localizer):
         self.exclusion_frac = float(exclusion_frac)
         self.sigma_px = float(sigma_px)
         self.min_confidence = float(min_confidence)
+        if not isinstance(scale_match, bool):
+            raise LocalizerError(f"osfpi scale_match must be true or false, got {scale_match!r}")
+        for name, v in (("min_sat_px", min_sat_px), ("max_sat_px", max_sat_px)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 32 or v % 32:
+                raise LocalizerError(f"osfpi {name} must be a multiple of 32 >= 32, got {v!r}")
+        if min_sat_px > max_sat_px:
+            raise LocalizerError(f"osfpi min_sat_px {min_sat_px} exceeds max_sat_px {max_sat_px}")
+        self.scale_match = scale_match
+        self.needs_footprint = scale_match
+        self.min_sat_px, self.max_sat_px = int(min_sat_px), int(max_sat_px)
 
     @property
     def net(self) -> torch.nn.Module:
@@ -150,7 +168,16 @@ class OsfpiLocalizer(Localizer):
         self._net = value
 
     def window_px(self, side_m: float) -> int:
-        return self.sat_size
+        return self.max_sat_px if self.scale_match else self.sat_size
+
+    def net_sat_px(self, view: UavView, window: Window) -> int:
+        """Side in pixels of the satellite input for ``window``: ``sat_size``, or with ``scale_match`` the size at
+        which the window has the UAV input's ground resolution, rounded to a multiple of 32 and clamped."""
+        foot = float(view.footprint_m)
+        if not self.scale_match or not math.isfinite(foot) or foot <= 0:
+            return self.sat_size
+        px = window.m_per_px * window.size_px * self.uav_size / foot
+        return int(min(self.max_sat_px, max(self.min_sat_px, 32 * round(px / 32))))
 
     # -- inference -------------------------------------------------------------------------------------------------
     @torch.no_grad()
@@ -161,7 +188,7 @@ class OsfpiLocalizer(Localizer):
             fill = sat[window.valid].mean(axis=0) if window.valid.any() else np.full(3, 127.0)
             sat[~window.valid] = fill.astype(np.uint8)
         uav_t = _to_tensor(_resize(view.image, self.uav_size)).to(self.device)
-        sat_t = _to_tensor(_resize(sat, self.sat_size)).to(self.device)
+        sat_t = _to_tensor(_resize(sat, self.net_sat_px(view, window))).to(self.device)
         out = self._run(uav_t, sat_t)
         cls = out.cls if window.valid.all() else _mask_off_map(out.cls, window.valid)
         return cls, out.offset
@@ -172,20 +199,20 @@ class OsfpiLocalizer(Localizer):
             return 0.0
         h, w = filtered.shape
         rr, cc = np.ogrid[:h, :w]
-        radius = max(1.0, self.exclusion_frac * self.sat_size)
+        radius = max(1.0, self.exclusion_frac * h)
         outside = (rr - peak_r) ** 2 + (cc - peak_c) ** 2 > radius ** 2
         p2 = float(filtered[outside].max()) if outside.any() else 0.0
         return float(np.clip((p1 - p2) / p1, 0.0, 1.0))
 
-    def _fix(self, rc_index: np.ndarray, confidence: float, window: Window) -> Fix | None:
+    def _fix(self, rc_index: np.ndarray, confidence: float, window: Window, net_px: int) -> Fix | None:
         if confidence < self.min_confidence:
             return None
-        scale = window.size_px / self.sat_size
+        scale = window.size_px / net_px
         row = (float(rc_index[0]) + 0.5) * scale
         col = (float(rc_index[1]) + 0.5) * scale
         if not on_map(window, row, col):  # the filtered peak (or its offset) can still step off the map's edge
             return None
-        m_per_net_px = window.m_per_px * window.size_px / self.sat_size
+        m_per_net_px = window.m_per_px * window.size_px / net_px
         sigma_m = self.sigma_px * m_per_net_px / max(confidence, 0.05)
         return Fix(row=row, col=col, confidence=confidence, sigma_m=sigma_m)
 
@@ -196,10 +223,11 @@ class OsfpiLocalizer(Localizer):
         pred = postprocess(cls, offset)
         peak = pred.peak_rc[0].cpu().numpy()
         conf = self._confidence(pred.filtered[0].cpu().numpy(), int(peak[0]), int(peak[1]))
+        net_px = int(cls.shape[-1])
         out: dict[str, Fix | None] = {}
         if offset is not None:
-            out["offset"] = self._fix(pred.rc[0].cpu().numpy().astype(np.float64), conf, window)
-        out["no_offset"] = self._fix(peak.astype(np.float64), conf, window)
+            out["offset"] = self._fix(pred.rc[0].cpu().numpy().astype(np.float64), conf, window, net_px)
+        out["no_offset"] = self._fix(peak.astype(np.float64), conf, window, net_px)
         return out
 
     def primary_variant(self, variants: dict[str, Fix | None]) -> str:
