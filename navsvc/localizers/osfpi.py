@@ -103,17 +103,18 @@ class OsfpiLocalizer(Localizer):
     ``[min_sat_px, max_sat_px]``) instead of always ``sat_size``: the network then compares the two views at one
     scale, as template matching does (on 64 Susch hard pairs with a 100 m footprint in a 400 m window, the shipped
     ``osfpi_s`` scores RDS 88.5 at matched scale against 56.8 over the training mix of scales); needs the view's
-    footprint (``needs_footprint``).
+    footprint (``needs_footprint``). On by default; ``scale_match=False`` feeds every window at ``sat_size`` as the
+    paper does.
     """
 
-    needs_footprint = False
+    needs_footprint = True  # with the default scale_match (set per instance)
     #: the training windows' ground sides (metres)
     window_side_range_m = (180.0, 463.0)
 
     def __init__(self, weights: str | os.PathLike[str] | None = None, arch: str | None = None,
                  use_offset: bool = True, threads: int | None = None, bf16: bool | str = "auto",
                  device: str | None = None, path: str = "auto", exclusion_frac: float = 0.1, sigma_px: float = 3.0,
-                 min_confidence: float = 0.0, scale_match: bool = False, min_sat_px: int = 128,
+                 min_confidence: float = 0.0, scale_match: bool = True, min_sat_px: int = 128,
                  max_sat_px: int = 768):
         if bf16 not in ("auto", True, False):
             raise LocalizerError(f"bf16 must be 'auto', True or False, got {bf16!r}")

@@ -39,7 +39,7 @@ def make_window(px: int, side_m: float, seed: int = 1) -> Window:
 
 def test_registered_and_loads_random_weights(tiny_weights):
     assert "osfpi" in available_localizers()
-    loc = create_localizer("osfpi", weights=str(tiny_weights), threads=1, bf16=False)
+    loc = create_localizer("osfpi", weights=str(tiny_weights), threads=1, bf16=False, scale_match=False)
     assert loc.arch == "osfpi_s" and loc.window_px(300.0) == 384 and loc.needs_footprint is False
     win = make_window(200, 300.0)  # not the network's size: the fix is scaled back to 200 px
     view = UavView(image=texture(80, 80, seed=2), footprint_m=100.0)

@@ -45,7 +45,8 @@ def test_net_input_has_the_views_ground_resolution(tiny_weights):
     assert loc.net_sat_px(UavView(image=texture(96, 96), footprint_m=60.0), win) == 640
     assert loc.net_sat_px(UavView(image=texture(96, 96), footprint_m=20.0), win) == loc.max_sat_px
     assert loc.net_sat_px(UavView(image=texture(96, 96), footprint_m=400.0), win) == loc.min_sat_px
-    off = create_localizer("osfpi", weights=str(tiny_weights), threads=1, bf16=False)
+    assert create_localizer("osfpi", weights=str(tiny_weights), threads=1, bf16=False).scale_match is True  # default
+    off = create_localizer("osfpi", weights=str(tiny_weights), threads=1, bf16=False, scale_match=False)
     assert off.net_sat_px(UavView(image=texture(96, 96), footprint_m=60.0), win) == off.sat_size == 384
 
 
