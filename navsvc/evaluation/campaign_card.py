@@ -223,7 +223,7 @@ def _totals_lines(c: Campaign, weights: Path | None) -> list[str]:
 
 def campaign_section(c: Campaign, *, curve_png: str | None = None, weights: Path | None = None) -> list[str]:
     """Markdown lines of one "Training campaign: <arch>" section."""
-    L = [f"## Training campaign: {c.arch}", ""]
+    L = [f"## Training campaign: {c.arch}" + ("" if c.folder.name == c.arch else f" (`{c.folder.name}`)"), ""]
     if not c.trained:
         L += [f"**Not trained yet**: `{c.folder}` holds no {'snapshot.pt' if not c.counters else 'trained snapshot'}"
               f" and no learning-curve rows past 0 pairs (arch `{c.arch}` from "
