@@ -32,6 +32,7 @@ from typing import Callable, Iterable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from .peers import NOT_AUTOPILOT_TYPES, PeerGate, PeerPolicy, Verdict
 from .signing import DEFAULT_UNSIGNED_ALLOWED, KEY_LEN, signing_timestamp_now
 from .timesync import ClockSync, timesync_answer
 from .transport import Transport, open_transport
@@ -45,9 +46,6 @@ mav = mavlink2  # the dialect module: message classes and enums (e.g. mav.MAV_TY
 
 # HEARTBEAT.autopilot -> our name for the flight stack (MAV_AUTOPILOT enum, common.xml)
 AUTOPILOT_FLAVOURS = {mav.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot", mav.MAV_AUTOPILOT_PX4: "px4"}
-# HEARTBEAT.type values that are never the autopilot itself, even if they name a flight stack
-_NOT_AUTOPILOT_TYPES = frozenset({mav.MAV_TYPE_GCS, mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_TYPE_GIMBAL,
-                                  mav.MAV_TYPE_ADSB, mav.MAV_TYPE_CAMERA, mav.MAV_TYPE_ANTENNA_TRACKER})
 
 
 class MavlinkConnection:
@@ -62,6 +60,9 @@ class MavlinkConnection:
     with link id ``signing_link_id`` and verifies signed messages we receive; with ``require_signing`` unsigned or
     badly signed messages are refused (not delivered; counted in :attr:`signature_rejects`) except the radio's
     RADIO_STATUS, as ArduPilot does. Without ``require_signing`` unsigned messages are accepted.
+
+    ``peer_policy`` (:class:`~navsvc.link.peers.PeerPolicy`, what the daemon uses): lock onto the autopilot, send
+    only to it and drop what anybody else sends (:mod:`navsvc.link.peers`); without it every peer is heard.
     """
 
     def __init__(self, transport: Transport, system_id: int = 0, component_id: int = 191,
@@ -69,7 +70,7 @@ class MavlinkConnection:
                  heartbeat_autopilot: int = mav.MAV_AUTOPILOT_INVALID, *, signing_key: bytes | None = None,
                  require_signing: bool = False, signing_link_id: int = 0,
                  unsigned_allowed: Iterable[int] = DEFAULT_UNSIGNED_ALLOWED, link_timeout_s: float = 3.0,
-                 timesync_hz: float = 1.0, answer_timesync: bool = True):
+                 timesync_hz: float = 1.0, answer_timesync: bool = True, peer_policy: PeerPolicy | None = None):
         if not 0 <= system_id <= 255 or not 0 <= component_id <= 255:
             raise LinkError(f"system_id and component_id must be 0..255, got {system_id} and {component_id}")
         self.transport = transport
@@ -82,6 +83,12 @@ class MavlinkConnection:
         self._threads: list[threading.Thread] = []
         self._heartbeat_hz = heartbeat_hz
         self._hb_type, self._hb_autopilot = heartbeat_type, heartbeat_autopilot
+        #: HEARTBEAT.system_status (MAV_STATE) we announce; the daemon sets it from the track state
+        self.system_status = mav.MAV_STATE_ACTIVE
+        self._periodic: list[Callable[[], None]] = []
+        self.gate = PeerGate(peer_policy) if peer_policy is not None else None
+        if self.gate is not None:
+            transport.restrict()
         self._timesync_period_s = 1.0 / timesync_hz if timesync_hz > 0 else None
         self._answer_timesync = answer_timesync
         self._link_timeout_s = link_timeout_s
@@ -145,10 +152,14 @@ class MavlinkConnection:
 
     def counters(self) -> dict[str, int]:
         """What the link accepted and what it dropped, by reason, since it was opened."""
-        return {"received": self.received, "bad_packets": self.bad_packets,
-                "unknown_messages": self.unknown_messages, "truncated_packets": self.truncated_packets,
-                "signature_rejects": self.signature_rejects, "rx_errors": self.rx_errors,
-                "link_losses": self.link_losses}
+        out = {"received": self.received, "bad_packets": self.bad_packets,
+               "unknown_messages": self.unknown_messages, "truncated_packets": self.truncated_packets,
+               "signature_rejects": self.signature_rejects, "rx_errors": self.rx_errors,
+               "link_losses": self.link_losses,
+               "foreign_datagrams": int(getattr(self.transport, "foreign_datagrams", 0))}
+        if self.gate is not None:
+            out.update(self.gate.counters())
+        return out
 
     # -- lifecycle -------------------------------------------------------------------------------------------------
     def start(self) -> "MavlinkConnection":
@@ -175,6 +186,11 @@ class MavlinkConnection:
 
     def add_listener(self, listener: Listener) -> None:
         self._listeners.append(listener)
+
+    def add_periodic(self, task: Callable[[], None]) -> None:
+        """Run ``task`` on the heartbeat thread just before each HEARTBEAT (e.g. to update :attr:`system_status`
+        or flush held-back STATUSTEXT); nothing runs when ``heartbeat_hz`` is 0."""
+        self._periodic.append(task)
 
     def remove_listener(self, listener: Listener) -> None:
         if listener in self._listeners:
@@ -224,7 +240,8 @@ class MavlinkConnection:
         with self._send_lock:
             data = message.pack(self.codec)
             self.codec.seq = (self.codec.seq + 1) % 256
-            self.transport.send(data)
+            if self.gate is None or self.gate.locked or not self.transport.listening:
+                self.transport.send(data)  # listening under the peer policy: nothing before the autopilot
         return data
 
     def send_fields(self, fields) -> list[bytes]:
@@ -237,9 +254,12 @@ class MavlinkConnection:
             sent.append(self.send(encode(**f.as_kwargs())))
         return sent
 
+    def heartbeat_message(self):
+        """Our HEARTBEAT as now announced (also the answer to a REQUEST_MESSAGE for it)."""
+        return mavlink2.MAVLink_heartbeat_message(self._hb_type, self._hb_autopilot, 0, 0, int(self.system_status), 3)
+
     def send_heartbeat(self) -> None:
-        self.send(mavlink2.MAVLink_heartbeat_message(self._hb_type, self._hb_autopilot, 0, 0,
-                                                     mavlink2.MAV_STATE_ACTIVE, 3))
+        self.send(self.heartbeat_message())
 
     def send_timesync_request(self) -> None:
         self.send(self.codec.timesync_encode(0, self.clock.request_ts1_ns()))
@@ -248,6 +268,11 @@ class MavlinkConnection:
         period = 1.0 / self._heartbeat_hz
         next_sync = time.monotonic()
         while not self._stop.is_set():
+            for task in list(self._periodic):
+                try:
+                    task()
+                except Exception:  # noqa: BLE001 - a periodic task failure must not end the thread
+                    log.exception("periodic task failed")
             try:
                 self.send_heartbeat()
                 if self._timesync_period_s is not None and time.monotonic() >= next_sync:
@@ -270,6 +295,8 @@ class MavlinkConnection:
 
     def _receive_once(self) -> None:
         data = self.transport.recv(0.1)
+        if self.gate is not None and self.gate.due_for_release(time.monotonic()):
+            self.transport.unlock_peer()
         if not data:
             if self._heartbeat_hz <= 0:
                 self._check_liveness()
@@ -292,6 +319,12 @@ class MavlinkConnection:
                 self.unknown_messages += 1
                 log.debug("%s: dropped %s (not in the dialect)", self.transport.address, kind)
                 continue
+            if self.gate is not None:
+                verdict = self.gate.admit(msg, time.monotonic())
+                if verdict is Verdict.DROP:
+                    continue
+                if verdict is Verdict.LOCK:
+                    self.transport.lock_peer(self.transport.last_source)
             self._on_message(msg)
 
     def _parse(self, data: bytes) -> list:
@@ -300,6 +333,9 @@ class MavlinkConnection:
         unfinished bytes were a packet cut short (counted in ``truncated_packets``) and are dropped; otherwise the
         datagram continues the byte stream (a bridge that split a packet)."""
         codec = self.codec
+        if self.gate is not None and not self.gate.locked and self.transport.datagram:
+            # anybody may be sending before the lock: each datagram stands alone, none can swallow the next
+            codec.buf, codec.buf_index, codec.expected_length = bytearray(), 0, mavlink2.HEADER_LEN_V1 + 2
         if self.transport.datagram and codec.buf_len() > 0 and data[:1] in (b"\xfd", b"\xfe"):
             pending = (codec.buf, codec.buf_index, codec.expected_length)
             codec.buf, codec.buf_index, codec.expected_length = bytearray(), 0, mavlink2.HEADER_LEN_V1 + 2
@@ -340,7 +376,7 @@ class MavlinkConnection:
             log.exception("TIMESYNC answer failed")
 
     def _note_heartbeat(self, msg) -> None:
-        if msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID or msg.type in _NOT_AUTOPILOT_TYPES:
+        if msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID or msg.type in NOT_AUTOPILOT_TYPES:
             return
         if self.autopilot_sysid is None:
             self.autopilot_sysid = msg.get_srcSystem()

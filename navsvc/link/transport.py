@@ -1,6 +1,7 @@
 """Byte transports for MAVLink, chosen by a pymavlink-style connection string.
 
-``udpin:HOST:PORT`` (also ``udp:``) listens and answers the last peer heard; ``udpout:HOST:PORT`` sends to a peer
+Connection strings are parsed by :mod:`navsvc.link.address` (mavutil spellings too). ``udpin:HOST:PORT`` (also
+``udp:``) listens and answers the last peer heard, or under the peer policy only the autopilot it locked onto; ``udpout:HOST:PORT`` sends to a peer
 and hears its replies (UDP has no connection to lose: both keep going through an outage). A udpout link always
 sends to the configured peer (a datagram from anybody else is read but never redirects it) and, for a loopback
 peer, binds its reply port to 127.0.0.1 only, so nothing off this machine can reach it;
@@ -15,7 +16,6 @@ runs unchanged in tests, like pymodbus's NullModem.
 from __future__ import annotations
 
 import abc
-import ipaddress
 import logging
 import queue
 import select
@@ -24,6 +24,7 @@ import threading
 import time
 
 from ..errors import LinkError
+from .address import parse_address
 
 log = logging.getLogger(__name__)
 
@@ -35,9 +36,22 @@ class Transport(abc.ABC):
 
     address: str = ""
     datagram: bool = False
+    #: the daemon waits to be reached (udpin, tcpin) instead of reaching a configured peer
+    listening: bool = False
+    #: the sender of the last datagram received (UDP only)
+    last_source: tuple[str, int] | None = None
 
     @abc.abstractmethod
     def send(self, data: bytes) -> None: ...
+
+    def restrict(self) -> None:
+        """Turn the peer policy on (:mod:`navsvc.link.peers`); nothing to do for a single-peer transport."""
+
+    def lock_peer(self, source: tuple[str, int] | None) -> None:
+        """The autopilot was heard from ``source`` (:attr:`last_source`): talk to it only."""
+
+    def unlock_peer(self) -> None:
+        """The locked autopilot went silent: be ready for it at a new address (or, listening, a new client)."""
 
     @abc.abstractmethod
     def recv(self, timeout_s: float) -> bytes: ...
@@ -50,89 +64,6 @@ class Transport(abc.ABC):
 
     def __exit__(self, *exc_info) -> None:
         self.close()
-
-
-def _host_port(text: str, address: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise LinkError(f"bad connection string {address!r}: expected HOST:PORT after the scheme")
-    return host or "0.0.0.0", int(port)
-
-
-def _resolve(host: str) -> str:
-    """The IPv4 address of ``host`` (unchanged when it does not resolve now; sending will log the failure)."""
-    try:
-        return socket.gethostbyname(host)
-    except OSError:
-        return host
-
-
-def _reply_bind_host(peer_host: str) -> str:
-    """Where a udpout link binds its (ephemeral) reply port: 127.0.0.1 for a loopback peer, so that nothing off
-    this machine can reach it; all interfaces otherwise (the route to a remote peer may change address)."""
-    try:
-        loopback = ipaddress.ip_address(_resolve(peer_host)).is_loopback
-    except ValueError:
-        loopback = False
-    return "127.0.0.1" if loopback else "0.0.0.0"
-
-
-class UdpTransport(Transport):
-    """``listen``: bound to HOST:PORT, answering the last peer heard (udpin). Otherwise a fixed peer HOST:PORT
-    (udpout): datagrams from other senders are read (counted in ``foreign_datagrams``) but never change where we
-    send. ``datagrams`` counts the datagrams received."""
-
-    datagram = True
-
-    def __init__(self, address: str, host: str, port: int, listen: bool):
-        self.address = address
-        self._listen = listen
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._peer: tuple[str, int] | None = None
-        self.datagrams = 0
-        self.foreign_datagrams = 0
-        try:
-            if listen:
-                self._sock.bind((host, port))
-            else:
-                self._sock.bind((_reply_bind_host(host), 0))
-                self._peer = (host, port)
-                self._peer_resolved = (_resolve(host), port)
-        except OSError as exc:
-            self._sock.close()
-            raise LinkError(f"{address}: cannot open UDP socket: {exc}") from exc
-
-    @property
-    def local_port(self) -> int:
-        return int(self._sock.getsockname()[1])
-
-    def send(self, data: bytes) -> None:
-        if self._peer is None:
-            return  # udpin: nobody heard yet
-        try:
-            self._sock.sendto(data, self._peer)
-        except OSError as exc:
-            log.warning("%s: send failed: %s", self.address, exc)
-
-    def recv(self, timeout_s: float) -> bytes:
-        try:
-            ready, _, _ = select.select([self._sock], [], [], timeout_s)
-            if not ready:
-                return b""
-            data, peer = self._sock.recvfrom(65535)
-        except (OSError, ValueError) as exc:
-            log.debug("%s: recv failed: %s", self.address, exc)
-            return b""
-        self.datagrams += 1
-        if self._listen:
-            self._peer = peer  # udpin: answer whoever spoke last
-        elif peer != self._peer_resolved:
-            self.foreign_datagrams += 1
-        return data
-
-    def close(self) -> None:
-        self._sock.close()
 
 
 class TcpTransport(Transport):
@@ -148,6 +79,7 @@ class TcpTransport(Transport):
                  backoff_max_s: float = 2.0, connect_timeout_s: float = 2.0):
         self.address = address
         self._host, self._port, self._listen = host, port, listen
+        self.listening = listen
         self._server: socket.socket | None = None
         self._sock: socket.socket | None = None
         self._lock = threading.RLock()
@@ -231,6 +163,12 @@ class TcpTransport(Transport):
                 self._next_attempt = time.monotonic() + self._backoff_s
             self._sock = None
 
+    def unlock_peer(self) -> None:
+        """tcpin: drop a client that is silent or not the autopilot, so that the next one can connect."""
+        if self._listen and self._sock is not None:
+            log.warning("%s: dropping a client that sent no autopilot traffic", self.address)
+            self._drop()
+
     def send(self, data: bytes) -> None:
         with self._lock:
             sock = self._sock if self._listen else self._ensure(0)
@@ -307,25 +245,17 @@ def _open_loop(address: str, name: str) -> LoopbackTransport:
 
 
 def open_transport(address: str) -> Transport:
-    """Open the transport a connection string names; :class:`LinkError` for a malformed or unopenable one."""
-    scheme, sep, rest = address.partition(":")
-    if sep and scheme in ("udpin", "udp"):
-        return UdpTransport(address, *_host_port(rest, address), listen=True)
-    if sep and scheme == "udpout":
-        return UdpTransport(address, *_host_port(rest, address), listen=False)
-    if sep and scheme == "tcp":
-        return TcpTransport(address, *_host_port(rest, address), listen=False)
-    if sep and scheme == "tcpin":
-        return TcpTransport(address, *_host_port(rest, address), listen=True)
-    if sep and scheme == "loop":
-        if not rest:
-            raise LinkError(f"bad connection string {address!r}: loop needs a name")
-        return _open_loop(address, rest)
-    serial_spec = rest if scheme == "serial" and sep else address
-    path, comma, baud = serial_spec.partition(",")
-    if comma and baud.isdigit() and path:
-        from .serial_transport import SerialTransport  # here: it imports this module's Transport
+    """Open the transport a connection string names (any spelling :func:`navsvc.link.address.parse_address`
+    accepts); :class:`LinkError` for a malformed or unopenable one."""
+    a = parse_address(address)
+    if a.kind in ("udpin", "udpout"):
+        from .udp_transport import UdpTransport  # here: it imports this module's Transport
 
-        return SerialTransport(address, path, int(baud))
-    raise LinkError(f"bad connection string {address!r}: use udpin:/udpout:/udp:/tcp:/tcpin:HOST:PORT, "
-                    "PATH,BAUD or loop:NAME")
+        return UdpTransport(address, a.host, a.port, listen=a.kind == "udpin")
+    if a.kind in ("tcp", "tcpin"):
+        return TcpTransport(address, a.host, a.port, listen=a.kind == "tcpin")
+    if a.kind == "loop":
+        return _open_loop(address, a.path)
+    from .serial_transport import SerialTransport  # here: it imports this module's Transport
+
+    return SerialTransport(address, a.path, a.baud)
