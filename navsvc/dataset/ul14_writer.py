@@ -13,7 +13,10 @@ UAV images are either
 Satellite crops are cut with :meth:`maps.Mosaic.crop` (exact georeference, north-up, square in metres), parts off
 the map or over no-data filled with the crop's mean colour (the authors' padding):
 - test/val: 12 scales, side ``180 + (463 - 180) * i / 11`` m (UL14's 700 + 100 i half-resolution campus pixels
-  cover ~180-463 m), each centre drawn uniformly within +-0.475 side of the UAV (per axis);
+  cover ~180-463 m; ``scales_m`` chooses others, e.g. a range that fits a small map), each centre drawn uniformly
+  within +-0.475 side of the UAV (per axis); with ``min_valid_frac`` > 0 a crop whose share of valid map pixels is
+  below it is skipped (logged, counted per scale in the record; a sample left without crops is not written), so
+  that no crop is mostly padding; the default 0 keeps every crop;
 - train: one crop of ``TRAIN_SAT_SIDE_M`` centred exactly on the UAV.
 
 JSON, all from the window's georeference (pixel corner convention: (0, 0) is the top-left corner of the top-left
@@ -87,6 +90,7 @@ class UL14WriteSummary:
     crops_per_sample: int
     seconds: float
     bytes_written: int
+    crops_skipped: int = 0  # crops under ``min_valid_frac`` (not written)
 
 
 @dataclass(frozen=True)
@@ -248,9 +252,9 @@ def _on_map(mosaic: Mosaic, lat: float, lon: float, m: float) -> bool:
 
 
 def _crop(mosaic: Mosaic, lat: float, lon: float, side_m: float, sat_px: int, offset_frac: float,
-          rng: np.random.Generator) -> tuple[np.ndarray, tuple[float, float], dict, tuple[float, float]]:
+          rng: np.random.Generator) -> tuple[np.ndarray, tuple[float, float], dict, tuple[float, float], float]:
     """One satellite crop of ``side_m`` whose centre is offset from the UAV by up to ``offset_frac`` of the side
-    per axis: (image, label (row, col), GPS fields, offset (east, north) in metres)."""
+    per axis: (image, label (row, col), GPS fields, offset (east, north) in metres, share of valid map pixels)."""
     e_u, n_u = mosaic.frame.to_enu(lat, lon)
     de, dn = (rng.uniform(-offset_frac, offset_frac, 2) * side_m) if offset_frac > 0 else (0.0, 0.0)
     c_lat, c_lon = mosaic.frame.to_latlon(float(e_u) + de, float(n_u) + dn)
@@ -262,7 +266,8 @@ def _crop(mosaic: Mosaic, lat: float, lon: float, side_m: float, sat_px: int, of
     row, col = win.latlon_to_pixel(lat, lon)
     tl_lat, tl_lon = win.pixel_to_latlon(0.0, 0.0)
     br_lat, br_lon = win.pixel_to_latlon(float(sat_px), float(sat_px))
-    return image, (row, col), {"tl_E": tl_lon, "tl_N": tl_lat, "br_E": br_lon, "br_N": br_lat}, (de, dn)
+    return (image, (row, col), {"tl_E": tl_lon, "tl_N": tl_lat, "br_E": br_lon, "br_N": br_lat}, (de, dn),
+            win.valid_fraction)
 
 
 def _prepare_dir(split_dir: Path, overwrite: bool) -> None:
@@ -282,7 +287,7 @@ def generate_ul14(map_path: str | Path, out_dir: str | Path, *, n_positions: int
                   hfov_deg: float | None = None, seed: int = 0, split: str = "test", uav_px: int | None = None,
                   sat_px: int | None = None, scales_m: Sequence[float] | None = None, place: str | None = None,
                   footprint_m: tuple[float, float] = (60.0, 140.0), edge_margin_m: float = EDGE_MARGIN_M,
-                  overwrite: bool = False, jpeg_quality: int = 95) -> UL14WriteSummary:
+                  min_valid_frac: float = 0.0, overwrite: bool = False, jpeg_quality: int = 95) -> UL14WriteSummary:
     """:func:`write_ul14` returning a summary (counts, time, bytes)."""
     t0 = time.monotonic()
     map_path, out_dir = Path(map_path), Path(out_dir)
@@ -302,6 +307,8 @@ def generate_ul14(map_path: str | Path, out_dir: str | Path, *, n_positions: int
     scales_m = tuple(float(s) for s in scales_m)
     if not scales_m or not all(math.isfinite(s) and s > 0 for s in scales_m):
         raise DatasetError(f"satellite scales must be positive metres, got {scales_m!r}")
+    if isinstance(min_valid_frac, bool) or not (isinstance(min_valid_frac, (int, float)) and 0 <= min_valid_frac <= 1):
+        raise DatasetError(f"minimum valid fraction of a crop must be in [0, 1], got {min_valid_frac!r}")
     if not (math.isfinite(edge_margin_m) and edge_margin_m >= 0):
         raise DatasetError(f"edge margin must be >= 0 m, got {edge_margin_m!r}")
     if not (len(footprint_m) == 2 and 0 < footprint_m[0] <= footprint_m[1]):
@@ -324,6 +331,7 @@ def generate_ul14(map_path: str | Path, out_dir: str | Path, *, n_positions: int
 
     rng = np.random.default_rng(seed)
     written = skipped = 0
+    kept_per_scale, cut_per_scale = [0] * len(scales_m), [0] * len(scales_m)
     nbytes = 0
     with Mosaic(map_path) as mosaic:
         m_native = ground_m_per_px(map_path, mosaic)
@@ -340,15 +348,29 @@ def generate_ul14(map_path: str | Path, out_dir: str | Path, *, n_positions: int
                             item.extra.get("photo", item.imgname), item.lat_deg, item.lon_deg)
                 skipped += 1
                 continue
+            crops = []
+            for k, side in enumerate(scales_m):  # every offset is drawn, kept or not: the same stream either way
+                *crop, valid_frac = _crop(mosaic, item.lat_deg, item.lon_deg, side, sat_px,
+                                          0.0 if train else OFFSET_FRAC, rng)
+                if valid_frac < min_valid_frac:
+                    log.info("%s: crop %d (%.0f m) of %s is %.0f %% on the map (< %g %%); skipped", map_path.name,
+                             k, side, item.extra.get("photo", item.imgname), 100 * valid_frac, 100 * min_valid_frac)
+                    cut_per_scale[k] += 1
+                    continue
+                kept_per_scale[k] += 1
+                crops.append((k, side, *crop))
+            if not crops:
+                log.warning("%s: no crop of %s is at least %g %% on the map; sample skipped", map_path.name,
+                            item.extra.get("photo", item.imgname), 100 * min_valid_frac)
+                skipped += 1
+                continue
             folder = split_dir / (f"{place}_{written + 1:04d}" if train else
                                   f"{place}_{item.height_dir}_{item.imgname}")
             (folder / "UAV").mkdir(parents=True)
             (folder / "Satellite").mkdir()
             nbytes += _imwrite(folder / "UAV" / "0.JPG", item.image, jpeg_quality)
             labels, sats = {}, {}
-            for k, side in enumerate(scales_m):
-                image, rc, gps, (de, dn) = _crop(mosaic, item.lat_deg, item.lon_deg, side, sat_px,
-                                                 0.0 if train else OFFSET_FRAC, rng)
+            for k, side, image, rc, gps, (de, dn) in crops:
                 name = "0.tif" if train else f"{k}.jpg"
                 nbytes += _imwrite(folder / "Satellite" / name, image, jpeg_quality)
                 labels[name] = [rc[0], rc[1]]
@@ -372,9 +394,18 @@ def generate_ul14(map_path: str | Path, out_dir: str | Path, *, n_positions: int
             "map_m_per_px": m_native, "samples": written, "skipped": skipped,
             "seconds": round(time.monotonic() - t0, 2),
         }
+        if min_valid_frac > 0:  # only then can crops be missing (the default record keeps its keys)
+            record.update({"min_valid_frac": min_valid_frac, "crops_per_scale": kept_per_scale,
+                           "crops_skipped_per_scale": cut_per_scale,
+                           "note": f"crops with less than {100 * min_valid_frac:g} % of their area on valid map "
+                                   "pixels were skipped (scales_m lists the sides; crops_per_scale counts the kept "
+                                   "ones); samples left without a crop count as skipped"})
+            log.warning("%s: crops kept per scale (>= %g %% on the map): %s", map_path.name, 100 * min_valid_frac,
+                        ", ".join(f"{s:.0f} m {n}" for s, n in zip(scales_m, kept_per_scale)))
         nbytes += _write_json(out_dir / f"navsvc_ul14_{split}.json", record)
     return UL14WriteSummary(root=out_dir, split_dir=split_dir, written=written, skipped=skipped,
-                            crops_per_sample=len(scales_m), seconds=time.monotonic() - t0, bytes_written=nbytes)
+                            crops_per_sample=len(scales_m), seconds=time.monotonic() - t0, bytes_written=nbytes,
+                            crops_skipped=sum(cut_per_scale))
 
 
 def write_ul14(map_path: str | Path, out_dir: str | Path, *, n_positions: int | None = 200, profile: str = "hard",
@@ -393,6 +424,7 @@ def write_ul14(map_path: str | Path, out_dir: str | Path, *, n_positions: int | 
     ``<place>_<idx>``. ``place`` defaults to the map's file stem without underscores. Other keyword options:
     ``footprint_m`` (rendered footprint range, m), ``edge_margin_m`` (rendered positions lie at least this far
     inside the map's valid area, default 90 m = half the smallest scale, so no crop is mostly padding),
+    ``min_valid_frac`` (skip crops with a smaller share of valid map pixels; default 0: keep all, padded),
     ``overwrite`` (replace an existing split folder), ``jpeg_quality``.
     """
     return generate_ul14(map_path, out_dir, n_positions=n_positions, profile=profile, photos_dir=photos_dir,

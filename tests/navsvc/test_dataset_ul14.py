@@ -209,3 +209,42 @@ def test_cli(merc_map, tmp_path, capsys):
     assert len(read_ul14_test(out)) == 2
     rc = main(["dataset", "ul14", "--map", str(tmp_path / "nope.tif"), "--out", str(out)])
     assert rc == 2 and "nope.tif: map file does not exist" in capsys.readouterr().err
+
+
+def test_min_valid_frac_skips_the_crops_mostly_off_a_small_map(merc_map, tmp_path, capsys):
+    """A 150 m map: the 400 m crops are at most (150/400)^2 = 14 % map and are skipped (counted per scale in the
+    record), the 60 m crops are kept exactly as without the option (every offset is still drawn)."""
+    from tests.conftest import ORIGIN_E, ORIGIN_N, UTM17_EPSG
+
+    small = write_geotiff(tmp_path / "small_map.tif", texture(300, 300, seed=2), ORIGIN_E, ORIGIN_N, 0.5, UTM17_EPSG)
+    kw = dict(n_positions=3, uav_px=16, sat_px=32, scales_m=(60.0, 400.0), footprint_m=(30.0, 40.0),
+              edge_margin_m=40.0, seed=1)
+    full = write_ul14(small, tmp_path / "full", **kw)
+    cut = write_ul14(small, tmp_path / "cut", min_valid_frac=0.3, **kw)
+    record = json.loads((cut / "navsvc_ul14_test.json").read_text())
+    assert record["crops_per_scale"] == [3, 0] and record["crops_skipped_per_scale"] == [0, 3]
+    assert record["min_valid_frac"] == 0.3 and "skipped" in record["note"]
+    assert "min_valid_frac" not in json.loads((full / "navsvc_ul14_test.json").read_text())
+    for a, b in zip(read_ul14_test(full), read_ul14_test(cut)):
+        assert [c.index for c in a.crops] == [0, 1] and [c.index for c in b.crops] == [0]
+        assert a.crops[0].label_rc == b.crops[0].label_rc
+        assert (read_rgb(a.crops[0].path) == read_rgb(b.crops[0].path)).all()
+    with pytest.raises(DatasetError, match=r"minimum valid fraction of a crop must be in \[0, 1\], got 1.5"):
+        write_ul14(small, tmp_path / "bad", min_valid_frac=1.5, **kw)
+    with pytest.raises(DatasetError, match="no UAV position lies on the map"):  # every crop of every sample cut
+        write_ul14(small, tmp_path / "none", min_valid_frac=0.99, **{**kw, "scales_m": (400.0,)})
+    # the CLI on the 574 m map: the 2000 m crops are under 10 % map
+    rc = main(["dataset", "ul14", "--map", str(merc_map), "--out", str(tmp_path / "cli"), "--positions", "2",
+               "--uav-px", "16", "--sat-px", "16", "--scales-m", "180:2000", "--min-valid-frac", "0.5"])
+    out = capsys.readouterr().out
+    record = json.loads((tmp_path / "cli" / "navsvc_ul14_test.json").read_text())
+    assert rc == 0 and "crops under 0.5 valid skipped" in out
+    assert record["scales_m"] == pytest.approx(list(ul14_scales_m(lo=180.0, hi=2000.0)))
+    assert record["crops_per_scale"][-1] == 0 and record["crops_skipped_per_scale"][-1] == 2
+    assert sum(record["crops_per_scale"]) + sum(record["crops_skipped_per_scale"]) == 2 * 12
+    with pytest.raises(SystemExit):
+        main(["dataset", "ul14", "--map", str(merc_map), "--out", str(tmp_path / "x"), "--scales-m", "9:3"])
+    assert "want LO:HI (0 < LO < HI) or a comma list of positive metres, got '9:3'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["dataset", "ul14", "--map", str(merc_map), "--out", str(tmp_path / "x"), "--scales-m", "150,-20"])
+    assert "got '150,-20'" in capsys.readouterr().err
