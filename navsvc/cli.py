@@ -1,6 +1,7 @@
 """The ``navsvc`` console script: a thin dispatcher.
 
-``run`` lives here (the daemon is this package's product). Other packages contribute subcommands through the
+``run`` and ``check`` live here (the daemon is this package's product; ``check`` validates a config as a start would,
+:mod:`navsvc.preflight`). Other packages contribute subcommands through the
 ``navsvc.commands`` entry-point group (``replay`` from ``sim``, ``model`` from ``model``), so ``navsvc`` never
 imports the packages that sit above it. Each entry point is a ``register(subparsers)`` function whose parsers set
 ``func(args) -> int`` and which returns the package's root exception types, reported as one line.
@@ -26,10 +27,30 @@ def _register_run(sub: argparse._SubParsersAction) -> None:
                        description="Settings come from --config (TOML/JSON, see examples/sitl-arducopter.toml); "
                                    "the flags below override it, --set any key.")
     p.add_argument("--config", help="TOML or JSON config file (default: built-in defaults)")
-    p.add_argument("--print-config", action="store_true", help="print the effective config as TOML and exit")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the effective config as TOML and exit (no checks beyond the config's own: "
+                        "navsvc check validates the map, localizer, start position, ...)")
+    _add_overrides(p)
+    p.set_defaults(func=_run)
+
+
+def _register_check(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("check", help="validate a config as a start would (map, localizer, weights, start position, "
+                                     "link address, signing key) and exit non-zero with the reason",
+                       description="Everything `navsvc run` checks at start, without opening the link or the camera "
+                                   "(for systemd ExecStartPre=). Exit 0: ready to start; 2: the first problem, "
+                                   "one line.")
+    p.add_argument("config_file", nargs="?", metavar="CONFIG", help="TOML or JSON config file")
+    p.add_argument("--config", help="the same, as a flag")
+    _add_overrides(p)
+    p.set_defaults(func=_check)
+
+
+def _add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--map", help="override [map] path")
     p.add_argument("--camera", help="override [camera] source (folder:DIR or opencv:ADDRESS)")
-    p.add_argument("--link", help="override [link] address (udpin:/udpout:/tcp:/tcpin:/serial PATH,BAUD)")
+    p.add_argument("--link", help="override [link] address (udpin:/udpout:/tcp:/tcpin:HOST:PORT, HOST:PORT = udpin, "
+                                  "PATH,BAUD or PATH:BAUD = serial)")
     p.add_argument("--localizer", help="override [localizer] name (ncc, sift, osfpi)")
     p.add_argument("--output", action="append", help="output to send (repeatable; replaces [outputs] enabled)")
     p.add_argument("--tracklog", help="override [tracklog] path (prefix of PATH.csv / PATH.geojson)")
@@ -38,7 +59,6 @@ def _register_run(sub: argparse._SubParsersAction) -> None:
                    help="override any key (VALUE in TOML syntax), e.g. --set estimator.accel_psd=3")
     p.add_argument("--init-lat", type=float, help="initial latitude, deg (default: the autopilot's GNSS fix)")
     p.add_argument("--init-lon", type=float, help="initial longitude, deg")
-    p.set_defaults(func=_run)
 
 
 def effective_config(args: argparse.Namespace):
@@ -77,6 +97,19 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check(args: argparse.Namespace) -> int:
+    from .preflight import preflight
+
+    if args.config_file is not None and args.config is not None and args.config_file != args.config:
+        raise ConfigError(f"check takes one config, got {args.config_file!r} and --config {args.config!r}")
+    args.config = args.config or args.config_file
+    cfg = effective_config(args)
+    for line in preflight(cfg):
+        print(f"ok  {line}")
+    print(f"navsvc: {args.config or 'the built-in config'} is ready to start")
+    return 0
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], ...]]:
     """The parser with every subcommand, and the exception types the commands report as one-line errors."""
     reported: list[type[BaseException]] = [NavsvcError, MapError]
@@ -84,6 +117,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], 
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _register_run(sub)
+    _register_check(sub)
     for ep in sorted(entry_points(group="navsvc.commands"), key=lambda e: e.name):
         reported.extend(ep.load()(sub) or ())
     return parser, tuple(reported)

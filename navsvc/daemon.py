@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from maps import MapError, Mosaic
 
 from .camera import CameraModel, Frame, FrameSource, as_rgb8
+from .companion import CompanionServices
 from .config import NavConfig
 from .errors import FrameError, NavsvcError
 from .estimator import Estimate, Estimator
@@ -67,6 +68,7 @@ class DaemonStats:
     was not finite or the height above ground not positive; ``foreign_telemetry``: telemetry messages ignored
     because another system than the autopilot sent them; ``clock_resets``: autopilot clock restarts followed;
     ``late_predictions``: predictions not sent because an image fix with a later stamp had already gone out;
+    ``switched_off``: estimates not published because the ``NAV_OUT_ENABLE`` parameter was 0;
     ``withheld_integrity``: published estimates whose integrity risk was above ``[gps_input] max_integrity_risk``
     (sent as "no fix", counted in ``fixes_sent`` too)."""
 
@@ -87,6 +89,7 @@ class DaemonStats:
     foreign_telemetry: int = 0
     clock_resets: int = 0
     late_predictions: int = 0
+    switched_off: int = 0
 
 
 class NavDaemon:
@@ -105,6 +108,9 @@ class NavDaemon:
             target_system=lambda: connection.system_id, unix_time_us=self.unix_time_us,
             local_time_us=self.autopilot_to_local_us, telemetry=self.telemetry.latest))
         self.stats = DaemonStats()
+        #: time.monotonic() when the frame loop started on the current frame; None while it waits for one
+        self.busy_since_s: float | None = None
+        self.companion = CompanionServices(self, config.link.statustext_interval_s, config.link.statustext_repeat_s)
         self.last_estimate: Estimate | None = None
         self._unix_offset_us: int | None = None  # SYSTEM_TIME unix time - local monotonic
         self._stop = threading.Event()
@@ -275,6 +281,9 @@ class NavDaemon:
                 self.stats.gated += outcome == "gated"
             return None
         self.stats.jumps += outcome == "jump"
+        if not self.companion.outputs_enabled:
+            self.stats.switched_off += 1
+            return None
         self.publisher.publish(estimate, local_estimate=self._local_estimate(estimate))
         if self.tracklog is not None:
             self.tracklog.write(estimate)
@@ -287,13 +296,14 @@ class NavDaemon:
         """STATUSTEXT / log on a track-state change (and at the map edge)."""
         new, old = self.estimator.state, self._last_state
         if self.estimator.last_outcome == "map_edge":
-            self.publisher.status("navsvc: map edge", warning=True)
+            self.companion.status("navsvc: map edge", warning=True)
         if new is old:
             return
         self._last_state = new
+        self.companion.update_status()
         text = {TrackState.TRACKING: "navsvc: position acquired", TrackState.DEGRADED: "navsvc: position degraded",
                 TrackState.LOST: "navsvc: position lost", TrackState.INIT: "navsvc: initialising"}[new]
-        self.publisher.status(text, warning=new in (TrackState.DEGRADED, TrackState.LOST))
+        self.companion.status(text, warning=new in (TrackState.DEGRADED, TrackState.LOST))
 
     def _local_estimate(self, fix: Estimate) -> Estimate | None:
         """The filter state after ``fix`` at the current autopilot time (not before the capture time), for the
@@ -318,7 +328,7 @@ class NavDaemon:
                 continue  # no clock yet, or the autopilot rebooted and the frame loop has not followed yet
             try:
                 est = self.estimator.predict_estimate(t_us, self.telemetry.latest())
-                if est is not None:
+                if est is not None and self.companion.outputs_enabled:
                     if self.publisher.publish(est):
                         self.stats.propagated += 1
                     else:
@@ -338,6 +348,7 @@ class NavDaemon:
             for frame in self.source:
                 if self._stop.is_set():
                     break
+                self.busy_since_s = time.monotonic()
                 try:
                     self.process_frame(frame)
                 except (NavsvcError, MapError) as exc:
@@ -347,6 +358,8 @@ class NavDaemon:
                 except Exception as exc:  # noqa: BLE001 - one bad frame never stops the daemon
                     self.stats.errors += 1
                     log.exception("frame %s: unexpected failure: %s", frame.name, exc)
+                finally:
+                    self.busy_since_s = None
         finally:
             self._stop.set()
             if prop is not None:

@@ -3,7 +3,11 @@
 Everything is validated before the link opens: config values (:mod:`navsvc.config`), the map, the camera source,
 the localizer, the selected outputs and the signing key file (``[link] signing_key_path``: read and its
 permissions checked by :func:`navsvc.link.load_signing_key`), so a bad setting fails at start with the key and the
-value.
+value (``navsvc check`` runs the same checks and more without starting: :mod:`navsvc.preflight`).
+
+The link runs under the peer policy (:mod:`navsvc.link.peers`, ``[link] autopilot_*`` / ``gcs_system_ids``). Under
+systemd (``Type=notify``) the service sends ``READY=1`` once the daemon runs, ``WATCHDOG=1`` while its main loop is
+well (``WatchdogSec=``) and ``STOPPING=1`` when it stops (:mod:`navsvc.sdnotify`).
 """
 
 from __future__ import annotations
@@ -20,8 +24,10 @@ from .config import NavConfig
 from .daemon import DaemonStats, NavDaemon
 from .errors import ConfigError, LinkError
 from .link import MavlinkConnection, load_signing_key
+from .link.peers import PeerPolicy
 from .localizers import create_localizer
 from .publish import OutputContext, Publisher
+from .sdnotify import Notifier, Watchdog, daemon_healthy, watchdog_period_s
 from .tracklog import TrackLog
 
 log = logging.getLogger(__name__)
@@ -85,18 +91,42 @@ def signing_key(cfg: NavConfig) -> bytes | None:
         raise ConfigError(f"[link] signing_key_path = {path!r}: {exc}") from exc
 
 
+def peer_policy(cfg: NavConfig) -> PeerPolicy:
+    """The link's peer policy from ``[link]``."""
+    c = cfg.link
+    try:
+        return PeerPolicy(c.autopilot_system_id, c.autopilot_component_id, tuple(c.gcs_system_ids), c.relock_after_s)
+    except LinkError as exc:
+        raise ConfigError(f"[link]: {exc}") from exc
+
+
+def _supervise(daemon: NavDaemon, notifier: Notifier) -> Watchdog | None:
+    """READY=1 to systemd, and the watchdog when it asks for one (``None`` otherwise)."""
+    notifier.notify("READY=1", f"STATUS=running, track {daemon.estimator.state}")
+    period = watchdog_period_s()
+    if not notifier.enabled or period is None:
+        return None
+    stats = daemon.stats
+    return Watchdog(notifier, period, lambda: daemon_healthy(daemon, period),
+                    lambda: f"track {daemon.estimator.state}, frames {stats.frames}, fixes sent {stats.fixes_sent}"
+                    ).start()
+
+
 def run_service(cfg: NavConfig, init_latlon: tuple[float, float] | None = None,
                 stop_event: threading.Event | None = None) -> DaemonStats:
     """Run the daemon for ``cfg`` (already validated by :func:`navsvc.config.load_config`)."""
     check_config(cfg)
     key = signing_key(cfg)
+    policy = peer_policy(cfg)
+    notifier = Notifier.from_env()
     loc = create_localizer(cfg.localizer.name, **cfg.localizer.options)
     with loc, Mosaic(cfg.map.path, in_memory_mb=cfg.map.in_memory_mb) as mosaic:
         source = open_frame_source(cfg.camera.source, cfg.camera.timestamps)
         tracklog = TrackLog(cfg.tracklog.path) if cfg.tracklog.path else None
         link = MavlinkConnection.open(cfg.link.address, system_id=cfg.link.system_id,
                                       component_id=cfg.link.component_id, heartbeat_hz=cfg.link.heartbeat_hz,
-                                      signing_key=key, require_signing=cfg.link.require_signing)
+                                      signing_key=key, require_signing=cfg.link.require_signing,
+                                      peer_policy=policy)
         if key is not None:
             log.info("MAVLink 2 signing on (key %s); unsigned messages %s", cfg.link.signing_key_path,
                      "refused" if cfg.link.require_signing else "accepted")
@@ -109,11 +139,16 @@ def run_service(cfg: NavConfig, init_latlon: tuple[float, float] | None = None,
                     signal.signal(signal.SIGTERM, lambda *_: daemon.stop())
                 if stop_event is not None:
                     threading.Thread(target=lambda: (stop_event.wait(), daemon.stop()), daemon=True).start()
+                watchdog = _supervise(daemon, notifier)
                 try:
                     return daemon.run()
                 except KeyboardInterrupt:
                     daemon.stop()
                     return daemon.stats
+                finally:
+                    notifier.notify("STOPPING=1")
+                    if watchdog is not None:
+                        watchdog.stop()
         finally:
             if tracklog is not None:
                 tracklog.close()

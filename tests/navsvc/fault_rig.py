@@ -130,11 +130,13 @@ class UdpAutopilot:
 
 
 class UdpDaemonRig:
-    """The daemon (ncc at 0.5 m/px, FrameFeed camera) linked by ``udpout`` to a :class:`UdpAutopilot`."""
+    """The daemon (ncc at 0.5 m/px, FrameFeed camera) linked by ``udpout`` to a :class:`UdpAutopilot`, or by
+    ``mode="udpin"`` listening on a free loopback port the autopilot sends to (:attr:`daemon_addr`); ``peer_policy``
+    (a :class:`navsvc.link.peers.PeerPolicy`) opens the link under it, ``link`` updates ``[link]``."""
 
     def __init__(self, map_path, outputs=("gps_input",), propagate_hz: float = 0.0, heartbeat_hz: float = 5.0,
                  link_timeout_s: float = 1.0, gps_input: dict | None = None, camera: dict | None = None,
-                 **estimator):
+                 mode: str = "udpout", peer_policy=None, link: dict | None = None, **estimator):
         self.ap = UdpAutopilot()
         self.mosaic = Mosaic(map_path)
         base = NavConfig()
@@ -144,9 +146,12 @@ class UdpDaemonRig:
             base, estimator=dataclasses.replace(base.estimator, **est),
             outputs=dataclasses.replace(base.outputs, enabled=list(outputs), propagate_hz=propagate_hz),
             gps_input=dataclasses.replace(base.gps_input, **(gps_input or {})),
-            camera=dataclasses.replace(base.camera, **(camera or {})))
-        self.link = MavlinkConnection.open(f"udpout:127.0.0.1:{self.ap.port}", heartbeat_hz=heartbeat_hz,
-                                           timesync_hz=0, link_timeout_s=link_timeout_s)
+            camera=dataclasses.replace(base.camera, **(camera or {})),
+            link=dataclasses.replace(base.link, **(link or {})))
+        address = "udpin:127.0.0.1:0" if mode == "udpin" else f"udpout:127.0.0.1:{self.ap.port}"
+        self.link = MavlinkConnection.open(address, heartbeat_hz=heartbeat_hz, timesync_hz=0,
+                                           link_timeout_s=link_timeout_s, peer_policy=peer_policy)
+        self.daemon_addr = ("127.0.0.1", self.link.transport.local_port)
         self.feed = FrameFeed()
         self.daemon = NavDaemon(self.config, self.mosaic, create_localizer("ncc", window_m_per_px=0.5), self.link,
                                 self.feed)
@@ -155,7 +160,10 @@ class UdpDaemonRig:
         self.worker.start()
         self.lat, self.lon = self.mosaic.center_latlon_deg
         self._closed = False
-        assert self.ap.wait_peer(5.0), "no HEARTBEAT from the daemon"
+        if mode == "udpin":
+            self.ap.peer = self.daemon_addr  # the autopilot sends to the companion's port
+        else:
+            assert self.ap.wait_peer(5.0), "no HEARTBEAT from the daemon"
 
     def latlon(self, de_m: float = 0.0, dn_m: float = 0.0) -> tuple[float, float]:
         lat, lon = self.mosaic.frame.to_latlon(de_m, dn_m)
