@@ -100,7 +100,8 @@ def test_gcs_requests_through_the_autopilot_are_answered_and_their_telemetry_is_
     rig.ap.send(gcs.ping_encode(99, 3, 0, 0), gcs)
     rig.ap.send(gcs.attitude_encode(9_000, 0, 0, 1.0, 0, 0, 0), gcs)  # a GCS sends no telemetry: dropped
     assert wait_for(lambda: any(m.get_type() == "PING" and m.target_system == 255 for m in rig.ap.of("PING")), 3.0)
-    assert rig.link.counters()["foreign_messages"] == 1 and rig.daemon.telemetry.latest() is None
+    assert wait_for(lambda: rig.link.counters()["foreign_messages"] == 1, 3.0)
+    assert rig.daemon.telemetry.latest() is None
 
 
 @pytest.mark.timeout(30)
