@@ -75,7 +75,14 @@ class LinkConfig:
     key (raw, hex, base64 or a MAVProxy passphrase; refused when other users can read it), empty = no signing.
     With a key every message sent is signed and signed messages received are verified; ``require_signing`` (needs
     a key) also drops unsigned or badly signed incoming messages (counted as ``signature_rejects``), except the
-    radio's RADIO_STATUS / RADIO, as ArduPilot does."""
+    radio's RADIO_STATUS / RADIO, as ArduPilot does.
+
+    Peer policy (:mod:`navsvc.link.peers`, docs/link.md): the daemon locks onto the autopilot, the first HEARTBEAT of
+    a flight controller, or the one with ``autopilot_system_id`` / ``autopilot_component_id`` (0: any), talks only to
+    its address and drops what other systems send, except requests (commands, PARAM, PING) from ``gcs_system_ids``;
+    after ``relock_after_s`` of silence it waits for the autopilot's HEARTBEAT again. ``component_id`` 1 is refused:
+    it is the autopilot's own (MAV_COMP_ID_AUTOPILOT1). STATUSTEXT: at most one every ``statustext_interval_s``,
+    the same text not again within ``statustext_repeat_s``."""
 
     address: str = "udpout:127.0.0.1:14550"
     system_id: int = 0
@@ -83,6 +90,12 @@ class LinkConfig:
     heartbeat_hz: float = 1.0
     signing_key_path: str = ""
     require_signing: bool = False
+    autopilot_system_id: int = 0
+    autopilot_component_id: int = 0
+    gcs_system_ids: list[int] = field(default_factory=lambda: [255])
+    relock_after_s: float = 5.0
+    statustext_interval_s: float = 1.0
+    statustext_repeat_s: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -214,7 +227,15 @@ _RULES: dict[tuple[str, str], tuple[Callable[[Any], bool], str]] = {
                                "read, mtime or csv:PATH"),
     ("camera", "max_frame_age_s"): (_pos, "> 0"), ("map", "in_memory_mb"): (_nonneg, ">= 0"),
     ("link", "system_id"): (lambda v: 0 <= v <= 255, "in [0, 255]"),
-    ("link", "component_id"): (lambda v: 1 <= v <= 255, "in [1, 255]"),
+    ("link", "component_id"): (lambda v: 2 <= v <= 255, "in [2, 255] (1 is MAV_COMP_ID_AUTOPILOT1, the autopilot's "
+                                                         "own id; a companion computer is 191)"),
+    ("link", "autopilot_system_id"): (lambda v: 0 <= v <= 255, "in [0, 255] (0: from its HEARTBEAT)"),
+    ("link", "autopilot_component_id"): (lambda v: 0 <= v <= 255, "in [0, 255] (0: from its HEARTBEAT)"),
+    ("link", "gcs_system_ids"): (lambda v: all(isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= 255
+                                               for x in v), "a list of system ids in [1, 255]"),
+    ("link", "relock_after_s"): (_pos, "> 0"),
+    ("link", "statustext_interval_s"): (lambda v: 0 <= v <= 60, "in [0, 60]"),
+    ("link", "statustext_repeat_s"): (lambda v: 0 <= v <= 3600, "in [0, 3600]"),
     ("link", "heartbeat_hz"): (_nonneg, ">= 0"),
     ("link", "signing_key_path"): (lambda v: v == v.strip() and "\0" not in v,
                                    "a file path without surrounding spaces (or empty: no signing)"),
@@ -304,6 +325,9 @@ def _cross_checks(cfg: NavConfig, where: str) -> None:
     if (e.init_lat_deg is None) != (e.init_lon_deg is None):
         raise ConfigError(f"{where} [estimator]: init_lat_deg and init_lon_deg go together, got "
                           f"{e.init_lat_deg!r} and {e.init_lon_deg!r}")
+    if cfg.link.autopilot_component_id and cfg.link.component_id == cfg.link.autopilot_component_id:
+        raise ConfigError(f"{where} [link]: component_id must differ from autopilot_component_id "
+                          f"({cfg.link.autopilot_component_id!r}), got {cfg.link.component_id!r}")
     if cfg.link.require_signing and not cfg.link.signing_key_path:
         raise ConfigError(f"{where} [link]: require_signing = true needs signing_key_path (the 32-byte key file), "
                           f"got {cfg.link.signing_key_path!r}")
