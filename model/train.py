@@ -19,13 +19,13 @@ import logging
 import math
 import os
 import signal
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from maps.progress import Progress
 from model import campaign
 from model.data.pairs import PairSampler, pairs_to_tensors
 from model.data.raster import load_ground_raster
@@ -96,6 +96,7 @@ class Trainer:
             ("bf16" if self.use_bf16 else "fp32")
         self.scaler = torch.amp.GradScaler("cuda") if self.use_amp and not self.use_bf16 else None
         self._stop = False
+        self._last_val: dict | None = None
         self._stretch_start_s = 0.0
 
     def _build_teacher(self) -> None:
@@ -120,9 +121,10 @@ class Trainer:
     # -- schedule --------------------------------------------------------------------------------------------------
     def progress(self) -> float:
         c = self.cfg
-        if c.minutes:
-            return min(1.0, self.elapsed_s / (c.minutes * 60))
-        return min(1.0, self.step / max(1, c.steps))
+        p = self.elapsed_s / (c.minutes * 60) if c.minutes else self.step / max(1, c.steps)
+        if c.max_steps:
+            p = max(p, self.step / c.max_steps)
+        return min(1.0, p)
 
     def lr_factor(self) -> float:
         c = self.cfg
@@ -302,7 +304,9 @@ class Trainer:
             self._log_val(vw, vfile)
         last_ckpt = time.monotonic()
         window_t, window_n = time.monotonic(), 0
-        tty = sys.stderr.isatty()
+        bar = Progress(f"train {c.arch}", None if c.minutes else min(c.steps, c.max_steps or c.steps), "steps",
+                       start=self.step)
+        detail = ""
         try:
             while not self.done():
                 t0 = time.monotonic()
@@ -316,7 +320,8 @@ class Trainer:
                                  round(row["cls"], 5), round(row["offset"], 5), f"{row['lr']:.3g}", round(sps, 2),
                                  row["profile"], round(row["teacher"], 5)])
                     mfile.flush()
-                    self._progress_line(row, sps, tty)
+                    detail = self._progress_detail(row, sps)
+                bar.update(self.step, detail, fraction=self.progress())
                 if self.val and self.step % c.val_every == 0:
                     self._log_val(vw, vfile)
                 if time.monotonic() - last_ckpt > c.checkpoint_minutes * 60:
@@ -324,6 +329,7 @@ class Trainer:
                     last_ckpt = time.monotonic()
             if self.val and self.step % c.val_every != 0:
                 self._log_val(vw, vfile)
+            bar.finish(detail, fraction=self.progress())
         finally:
             mfile.close()
             vfile.close()
@@ -331,24 +337,17 @@ class Trainer:
             self.write_snapshot()
             if prev is not None:
                 signal.signal(signal.SIGTERM, prev)
-            if tty:
-                sys.stderr.write("\n")
+            bar.close()
         return path
 
     def _has_val_row(self, step: int) -> bool:
         rows = campaign.read_stretches(self.out / "val.csv")  # any CSV with a header
         return any(r.get("step") == str(step) for r in rows)
 
-    def _progress_line(self, row: dict, sps: float, tty: bool) -> None:
-        """Step, loss, samples/s and ETA: one rewritten line on a terminal, a log line every 10 intervals else."""
-        eta = (1 - self.progress()) * self.elapsed_s / max(self.progress(), 1e-9)
-        text = (f"step {self.step} loss {row['loss']:.4f} {sps:.1f} samples/s {100 * self.progress():.0f}% "
-                f"ETA {eta / 60:.0f} min")
-        if tty:
-            sys.stderr.write(f"\r{text}   ")
-            sys.stderr.flush()
-        elif self.step % (10 * self.cfg.log_every) == 0:
-            log.info("%s", text)
+    def _progress_detail(self, row: dict, sps: float) -> str:
+        """Loss, samples/s and the last validation of the progress line (:class:`maps.progress.Progress`)."""
+        val = f", val RDS {self._last_val['rds']:.1f}" if self._last_val else ""
+        return f"loss {row['loss']:.4f}, {sps:.1f} samples/s{val}"
 
     # -- stretches ---------------------------------------------------------------------------------------------------
     def _begin_stretch(self) -> None:
@@ -379,6 +378,7 @@ class Trainer:
                     [round(v[k], 4) for k in ("rds", "median_m", "ma3", "ma5", "ma10", "ma20", "ma30", "ma40",
                                               "ma50")])
         vfile.flush()
+        self._last_val = v
         log.info("step %d: val RDS %.1f, median %.1f m", self.step, v["rds"], v["median_m"])
 
     def _on_sigterm(self, *_args) -> None:

@@ -20,8 +20,10 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
     p.add_argument("--maps", nargs="+", help="override: training maps (files or folders of .tif)")
     p.add_argument("--val-map", help="override: held-out map for the learning curve")
     p.add_argument("--out", help="override: run folder")
-    p.add_argument("--steps", type=int, help="override: number of steps")
-    p.add_argument("--minutes", type=float, help="override: train for this wall time (cosine over it)")
+    p.add_argument("--steps", type=int, help="train this many steps; replaces the config's schedule (its 'minutes' "
+                                             "included); with --minutes: whichever ends first")
+    p.add_argument("--minutes", type=float, help="train for this much training time (the cosine runs over it); "
+                                                 "replaces the config's schedule; with --steps: whichever ends first")
     p.add_argument("--batch-size", type=int, help="override: batch size")
     p.add_argument("--init", help="ImageNet Twins-PCPVT-S weights (timm names) for the backbone")
     p.add_argument("--resume", nargs="?", const="last", choices=("last", "auto"),
@@ -38,16 +40,21 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
 
 def _train(args: argparse.Namespace) -> int:
     from model.train import Trainer, TrainConfig, export_weights
+    from model.train_config import schedule_text, with_schedule
 
     cfg = TrainConfig.from_json(args.config) if args.config else TrainConfig()
+    configured = schedule_text(cfg)
     over = {"arch": args.arch, "maps": tuple(args.maps) if args.maps else None, "val_map": args.val_map,
-            "out_dir": args.out, "steps": args.steps, "minutes": args.minutes, "batch_size": args.batch_size,
-            "stop_minutes": args.stop_minutes}
-    if args.steps is not None and args.minutes is None:
-        over["minutes"] = None  # an explicit step count replaces a wall-time schedule of the config
-        cfg = dataclasses.replace(cfg, minutes=None)
-    cfg = dataclasses.replace(cfg, **{k: v for k, v in over.items() if v is not None})
+            "out_dir": args.out, "batch_size": args.batch_size, "stop_minutes": args.stop_minutes}
+    cfg = with_schedule(dataclasses.replace(cfg, **{k: v for k, v in over.items() if v is not None}), args.steps,
+                        args.minutes)
     cfg.validate()
+    if args.steps is None and args.minutes is None:
+        source = f"from {args.config or 'the defaults'}"
+    else:
+        source = f"from the command line, replacing {args.config or 'the defaults'}'s {configured}"
+    print(f"schedule: {schedule_text(cfg)} ({source})"
+          + (f"; this process stops after {cfg.stop_minutes:g} min" if cfg.stop_minutes else ""), flush=True)
     trainer = Trainer(cfg, device=args.device)
     if args.init:
         from model.checkpoint import load_twins_backbone, read_state_dict

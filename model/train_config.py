@@ -28,6 +28,7 @@ class TrainConfig:
     warmup_steps: int = 100
     steps: int = 10_000
     minutes: float | None = None  # stop (and schedule the cosine) by wall time instead of steps
+    max_steps: int | None = None  # also stop at this step, whichever of it and the schedule ends first
     mild_fraction: float = 0.0  # curriculum: the first fraction of steps uses the "mild" profile
     profile: str = "hard"
     val_profile: str | None = None  # shift profile of the held-out pairs (default: ``profile``)
@@ -62,6 +63,12 @@ class TrainConfig:
         return cfg
 
     def validate(self) -> None:
+        if not (isinstance(self.steps, int) and self.steps >= 1):
+            raise ConfigError(f"steps must be an integer >= 1, got {self.steps!r}")
+        if self.minutes is not None and not self.minutes > 0:
+            raise ConfigError(f"minutes must be > 0, got {self.minutes!r}")
+        if self.max_steps is not None and not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+            raise ConfigError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
         if self.precision not in ("auto", "fp32", "bf16"):
             raise ConfigError(f"precision must be auto, fp32 or bf16, got {self.precision!r}")
         if not (isinstance(self.teacher_weight, (int, float)) and math.isfinite(self.teacher_weight)
@@ -71,6 +78,29 @@ class TrainConfig:
             raise ConfigError(f"teacher_stages must be among 0 and 1, got {list(self.teacher_stages)}")
         if self.stop_minutes is not None and not self.stop_minutes > 0:
             raise ConfigError(f"stop_minutes must be > 0, got {self.stop_minutes!r}")
+
+
+def with_schedule(cfg: TrainConfig, steps: int | None, minutes: float | None) -> TrainConfig:
+    """The command line's ``--steps`` / ``--minutes`` replace the config's schedule: ``--steps`` alone trains that
+    many steps (a ``minutes`` of the config is dropped), ``--minutes`` alone that long, both: whichever ends first
+    (the cosine runs over it). Neither: the config's own."""
+    if steps is None and minutes is None:
+        return cfg
+    if minutes is None:
+        return dataclasses.replace(cfg, steps=steps, minutes=None, max_steps=None)
+    return dataclasses.replace(cfg, steps=steps if steps is not None else cfg.steps, minutes=minutes,
+                               max_steps=steps)
+
+
+def schedule_text(cfg: TrainConfig) -> str:
+    """What ends the run, in words: ``4 steps``, ``80 min``, ``5 min or 40 steps, whichever ends first``."""
+    cap = cfg.max_steps
+    if cfg.minutes is None:
+        if cap is not None and cap < cfg.steps:
+            return f"{cap} steps (of a {cfg.steps}-step schedule)"
+        return f"{cfg.steps} steps"
+    text = f"{cfg.minutes:g} min of training time"
+    return f"{text} or {cap} steps, whichever ends first" if cap is not None else text
 
 
 def expand_maps(paths: tuple[str, ...]) -> list[Path]:

@@ -13,9 +13,10 @@ import argparse
 import json
 import logging
 import sys
-from importlib.metadata import entry_points
+from importlib.metadata import PackageNotFoundError, entry_points, version
 
 from maps import MapError
+from maps.progress import log as progress_log
 
 from .errors import ConfigError, NavsvcError
 
@@ -110,11 +111,22 @@ def _check(args: argparse.Namespace) -> int:
     return 0
 
 
+def package_version() -> str:
+    """The installed distribution's version (``pyproject.toml``), or ``unknown`` when run from an uninstalled tree."""
+    try:
+        return version("navsvc")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, tuple[type[BaseException], ...]]:
     """The parser with every subcommand, and the exception types the commands report as one-line errors."""
     reported: list[type[BaseException]] = [NavsvcError, MapError]
     parser = argparse.ArgumentParser(prog="navsvc", description="GNSS-denied visual navigation for MAVLink autopilots")
+    parser.add_argument("--version", action="version", version=f"navsvc {package_version()}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)")
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="no progress lines from long jobs (replay, eval, train, map build); warnings still show")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _register_run(sub)
     _register_check(sub)
@@ -128,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    # long jobs' progress (maps.progress): a line every 10 s off a terminal, one rewritten line on it
+    progress_log.setLevel(logging.WARNING if args.quiet else min(level, logging.INFO))
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

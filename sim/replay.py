@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 from maps import Mosaic
+from maps.progress import Progress
 from navsvc.camera import Frame, FrameFeed, read_image
 from navsvc.config import LocalizerConfig, NavConfig
 from navsvc.daemon import NavDaemon
@@ -45,7 +46,7 @@ from navsvc.localizers import create_localizer
 from .autopilot import AutopilotEmulator, ReceivedPosition
 from .closed_loop import ClosedLoop, ClosedLoopConfig
 from .errors import SequenceError, SimConfigError
-from .scoring import FrameObservation, ReplayReport, score
+from .scoring import FrameObservation, ReplayReport, frame_result, score
 from .sequence import Sequence, SequenceItem
 
 log = logging.getLogger(__name__)
@@ -97,6 +98,16 @@ def _observe(item: SequenceItem, t_push: float | None, state: str | None, msg: R
                             msg.rx_monotonic_s, v.accepted, None if v.accepted else v.text, v.reason)
 
 
+def progress_detail(observations: list[FrameObservation]) -> str:
+    """``fixes N, median error M m`` over the frames so far (the replay's progress line)."""
+    errors = sorted(r.error_m for r in map(frame_result, observations) if r.fixed and r.error_m is not None)
+    if not errors:
+        return "fixes 0"
+    mid = len(errors) // 2
+    median = errors[mid] if len(errors) % 2 else 0.5 * (errors[mid - 1] + errors[mid])
+    return f"fixes {len(errors)}, median error {median:.1f} m"
+
+
 def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfov_deg: float | None = None,
            config: NavConfig | None = None, autopilot: str = "ardupilot",
            autopilot_params: dict[str, float] | None = None, output: str = "gps_input", realtime: bool = False,
@@ -134,8 +145,10 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
             emulator.wait_for_companion(timeout_s=5.0)
             matcher = _Matcher(output, daemon, emulator)
             observations: list[FrameObservation] = []
+            progress = Progress(f"replay {sequence.name} ({localizer})", len(items), "frames")
             t_start = time.perf_counter()
             for item in items:
+                progress.update(len(observations), lambda: progress_detail(observations))
                 if realtime:
                     lag_s = t_start + (item.t_us - items[0].t_us) / 1e6 - time.perf_counter()
                     if lag_s > 0:
@@ -170,6 +183,7 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
             feed.close()
             worker.join(timeout=60.0)
             wall_s = time.perf_counter() - t_start
+            progress.finish(lambda: progress_detail(observations), done=len(observations))
     processed = sum(1 for o in observations if o.readable)
     return score(observations, sequence=sequence.name, map=str(map_path), localizer=localizer,
                  daemon_errors=daemon.stats.errors, fps=processed / wall_s if wall_s > 0 else 0.0, wall_s=wall_s,

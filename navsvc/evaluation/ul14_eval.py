@@ -21,17 +21,17 @@ import csv
 import json
 import logging
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 import cv2
 import numpy as np
 from affine import Affine
 
 from maps import GeoTransform, LocalFrame, Window
+from maps.progress import Progress
 from model.metrics import MA_THRESHOLDS_M, haversine_m, ma_at_k, rds
 
 from ..errors import FrameError, NavsvcError
@@ -174,10 +174,10 @@ class EvalRun:
 
 
 def evaluate_samples(samples: Iterable, localizer: Localizer, uav_footprint_m: float | None = None,
-                     progress: Callable[[int, int], None] | None = None) -> EvalRun:
-    """Run ``localizer`` on every (sample, crop) of ``samples`` (objects with the ``UL14TestSample`` fields)."""
+                     progress: Progress | None = None) -> EvalRun:
+    """Run ``localizer`` on every (sample, crop) of ``samples`` (objects with the ``UL14TestSample`` fields);
+    ``progress``: updated after each pair with the running RDS."""
     samples = list(samples)
-    total = sum(len(s.crops) for s in samples)
     run = EvalRun(n_samples=len(samples))
     t_start = time.perf_counter()
     done = 0
@@ -215,8 +215,10 @@ def evaluate_samples(samples: Iterable, localizer: Localizer, uav_footprint_m: f
                 run.records.append(rec)
             done += 1
             if progress is not None:
-                progress(done, total)
+                progress.update(done, lambda: running_detail(run))
     run.wall_s = time.perf_counter() - t_start
+    if progress is not None:
+        progress.finish(lambda: running_detail(run), done=done)
     return run
 
 
@@ -282,12 +284,13 @@ def dataset_meta(root: Path) -> dict[str, Any]:
     return meta
 
 
-def _stderr_progress(done: int, total: int) -> None:
-    if done == total or done % 25 == 0:
-        sys.stderr.write(f"\r{done}/{total} pairs")
-        if done == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+def running_detail(run: EvalRun) -> str:
+    """``running RDS R, median error M m`` of the primary variant over the pairs so far (the progress line)."""
+    recs = run.of(run.primary) if run.primary else []
+    if not recs:
+        return "running RDS -"
+    return (f"running RDS {100.0 * float(np.mean([r.rds for r in recs])):.1f}, "
+            f"median error {float(np.median([r.error_m for r in recs])):.1f} m")
 
 
 def evaluate_ul14(root: str | Path, localizer: Localizer, *, uav_footprint_m: float | None = None,
@@ -306,7 +309,9 @@ def evaluate_ul14(root: str | Path, localizer: Localizer, *, uav_footprint_m: fl
         raise EvalError(f"{root}: no test samples")
     if limit is not None:
         samples = samples[: int(limit)]
-    run = evaluate_samples(samples, localizer, uav_footprint_m, _stderr_progress if progress else None)
+    total = sum(len(s.crops) for s in samples)
+    bar = Progress(f"eval {name or root.name} ({localizer.name})", total, "pairs") if progress else None
+    run = evaluate_samples(samples, localizer, uav_footprint_m, bar)
     out = result_dict(run, localizer, str(root), name or root.name, options)
     meta = dataset_meta(root)
     if meta:
