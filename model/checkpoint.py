@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import os
 import pickle
+import struct
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
 
@@ -39,13 +40,42 @@ class LoadReport:
                 f"shape-mismatched {len(self.mismatched)}")
 
 
+_ZIP_MAGIC = b"PK\x03\x04"  # torch.save's format since PyTorch 1.6
+_PICKLE_MAGIC = b"\x80"  # the legacy torch.save format (a pickle, protocol >= 2)
+
+
+def load_tensor_file(path: str | os.PathLike[str], what: str = "weights") -> object:
+    """``torch.load(weights_only=True)`` on CPU; a file that cannot be read raises :class:`CheckpointError` saying
+    why: missing, empty (0 bytes), not a PyTorch file (its first bytes), truncated or corrupt (its size), or
+    holding more than tensors and plain values."""
+    p = os.fspath(path)
+    if not os.path.isfile(p):
+        raise CheckpointError(f"{p}: {what} file not found")
+    size = os.path.getsize(p)
+    if size == 0:
+        raise CheckpointError(f"{p}: cannot read {what}: the file is empty (0 bytes)")
+    with open(p, "rb") as fh:
+        head = fh.read(4)
+    if not (head.startswith(_ZIP_MAGIC) or head.startswith(_PICKLE_MAGIC)):
+        raise CheckpointError(f"{p}: cannot read {what}: not a PyTorch file (torch.save writes a zip archive "
+                              f"starting b'PK\\x03\\x04'; this one starts {head!r}, {size} bytes)")
+    try:
+        return torch.load(p, map_location="cpu", weights_only=True)
+    except (EOFError, RuntimeError, pickle.UnpicklingError, struct.error) as exc:
+        first = (str(exc).splitlines() or [type(exc).__name__])[0]
+        if "Weights only load failed" in first:  # weights_only refuses pickled code
+            raise CheckpointError(f"{p}: cannot read {what}: it holds more than tensors and plain values "
+                                  f"(torch.load weights_only refused it)") from exc
+        reason = first.split(". ")[0] or type(exc).__name__  # zip directory / records missing: a cut-off copy
+        raise CheckpointError(f"{p}: cannot read {what}: the file is truncated or corrupt ({size} bytes; "
+                              f"{reason})") from exc
+    except Exception as exc:  # noqa: BLE001  (zip / pickle errors of every other kind)
+        raise CheckpointError(f"{p}: cannot read {what}: {type(exc).__name__}: {exc}") from exc
+
+
 def read_state_dict(path: str | os.PathLike[str]) -> dict[str, torch.Tensor]:
     """Read a ``.pth``/``.pt`` file (tensors only, ``weights_only``) and unwrap ``{"state_dict": ...}`` etc."""
-    try:
-        obj = torch.load(os.fspath(path), map_location="cpu", weights_only=True)
-    except (OSError, RuntimeError, ValueError, pickle.UnpicklingError) as exc:  # unreadable / not weights-only
-        raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from exc
-    return unwrap_state_dict(obj)
+    return unwrap_state_dict(load_tensor_file(path, "checkpoint"))
 
 
 def unwrap_state_dict(obj: object) -> dict[str, torch.Tensor]:
@@ -141,12 +171,7 @@ def load_network(path: str | os.PathLike[str], arch: str | None = None) -> tuple
     from model.registry import create_model
 
     p = os.fspath(path)
-    if not os.path.isfile(p):
-        raise CheckpointError(f"weights file not found: {p}")
-    try:
-        payload = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001  (pickle / zip errors of every kind)
-        raise CheckpointError(f"{p}: cannot read weights: {exc}") from exc
+    payload = load_tensor_file(p, "weights")
     if not isinstance(payload, dict):
         raise CheckpointError(f"{p}: not a weights file (a {type(payload).__name__})")
     if "state_dict" in payload:  # export_weights payload

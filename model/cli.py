@@ -83,23 +83,31 @@ def info(arch: str, uav_size: int | None = None, sat_size: int | None = None) ->
     return _info_dict(spec, measure(net, uav_size, sat_size))
 
 
-def info_main(argv: Sequence[str]) -> int:
-    """``model info --arch NAME [--json] [--uav-size N] [--sat-size N]``; returns the exit status."""
-    ap = argparse.ArgumentParser(prog="navsvc model info",
-                                 description="Parameters (total, per part) and GMac of a model variant, measured "
-                                             "on a real forward pass at the variant's input sizes.")
-    ap.add_argument("--arch", required=True, help=f"variant: {', '.join(list_models())}")
+def _info_parser(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    ap.add_argument("--arch", required=True, help="variant, e.g. osfpi or osfpi_s (navsvc model table lists them; "
+                                                  "listing them here would import torch for --help)")
     ap.add_argument("--json", action="store_true", help="print JSON")
     ap.add_argument("--uav-size", type=int, default=None, help="UAV image side in pixels (default: the variant's)")
     ap.add_argument("--sat-size", type=int, default=None, help="satellite window side (default: the variant's)")
-    args = ap.parse_args(list(argv))
-    try:
-        d = info(args.arch, args.uav_size, args.sat_size)
-    except ModelError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    ap.set_defaults(func=_info)
+    return ap
+
+
+def _info(args: argparse.Namespace) -> int:
+    d = info(args.arch, args.uav_size, args.sat_size)
     print(json.dumps(d, indent=2) if args.json else _info_text(d))
     return 0
+
+
+INFO_HELP = "parameters and GMac of one variant"
+INFO_DESCRIPTION = ("Parameters (total, per part) and GMac of a model variant, measured on a real forward pass at "
+                    "the variant's input sizes.")
+
+
+def info_main(argv: Sequence[str]) -> int:
+    """``model info --arch NAME [--json] [--uav-size N] [--sat-size N]``; returns the exit status."""
+    return _run(_info_parser(argparse.ArgumentParser(prog="navsvc model info", description=INFO_DESCRIPTION)),
+                argv)
 
 
 def markdown_table(archs: Sequence[str] | None = None) -> str:
@@ -124,63 +132,86 @@ def markdown_table(archs: Sequence[str] | None = None) -> str:
     return "\n".join(rows)
 
 
+def _table_parser(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    ap.add_argument("--arch", action="append", default=None, help="restrict to these variants (repeatable)")
+    ap.set_defaults(func=lambda args: print(markdown_table(args.arch)) or 0)
+    return ap
+
+
+TABLE_HELP = "markdown table of every variant's params and GMac beside the paper's"
+
+
 def table_main(argv: Sequence[str]) -> int:
     """``model table [--arch NAME ...]``: print the markdown table; returns the exit status."""
-    ap = argparse.ArgumentParser(prog="navsvc model table", description="Markdown table of params and GMac.")
-    ap.add_argument("--arch", action="append", default=None, help="restrict to these variants (repeatable)")
-    args = ap.parse_args(list(argv))
-    try:
-        print(markdown_table(args.arch))
-    except ModelError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    return _run(_table_parser(argparse.ArgumentParser(prog="navsvc model table", description=TABLE_HELP)), argv)
 
 
-def export_main(argv: Sequence[str]) -> int:
-    """``model export --format onnx|torchscript --out FILE [--weights W] [--arch A]``; returns the exit status."""
+EXPORT_HELP = "export trained weights as TorchScript or ONNX (checked after writing)"
+
+
+def _export_parser(ap: argparse.ArgumentParser) -> argparse.ArgumentParser:
     from pathlib import Path
 
-    from model.checkpoint import load_network
-    from model.export import FORMATS, export
-
     default = Path(__file__).resolve().parent / "weights" / "osfpi.pt"
-    ap = argparse.ArgumentParser(prog="navsvc model export",
-                                 description="Export trained weights as TorchScript or ONNX (checked after writing).")
-    ap.add_argument("--format", required=True, choices=FORMATS)
+    ap.add_argument("--format", required=True, choices=("torchscript", "onnx"))  # model.export.FORMATS (imports torch)
     ap.add_argument("--out", required=True, help="output file (.pt / .onnx)")
     ap.add_argument("--weights", default=str(default), help="weights file (default: the shipped osfpi.pt)")
     ap.add_argument("--arch", help="override the architecture recorded in the weights")
-    args = ap.parse_args(list(argv))
-    try:
-        net, meta = load_network(args.weights, args.arch)
-        path = export(net, args.format, args.out)
-    except ModelError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    ap.set_defaults(func=_export)
+    return ap
+
+
+def _export(args: argparse.Namespace) -> int:
+    from model.checkpoint import load_network
+    from model.export import export
+
+    net, meta = load_network(args.weights, args.arch)
+    path = export(net, args.format, args.out)
     print(f"{args.format}: {path} ({meta['arch']}, inputs {net.uav_size}/{net.sat_size}, "
           f"{path.stat().st_size / 2**20:.1f} MB; checked against PyTorch)")
     return 0
 
 
+def export_main(argv: Sequence[str]) -> int:
+    """``model export --format onnx|torchscript --out FILE [--weights W] [--arch A]``; returns the exit status."""
+    return _run(_export_parser(argparse.ArgumentParser(prog="navsvc model export", description=EXPORT_HELP)), argv)
+
+
+def _run(ap: argparse.ArgumentParser, argv: Sequence[str]) -> int:
+    """Parse ``argv`` with ``ap`` and run its command; a :class:`ModelError` is one ``navsvc: error:`` line, 2."""
+    args = ap.parse_args(list(argv))
+    try:
+        return int(args.func(args) or 0)
+    except ModelError as exc:
+        print(f"navsvc: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _add_actions(sub: argparse._SubParsersAction) -> None:
+    _info_parser(sub.add_parser("info", help=INFO_HELP, description=INFO_DESCRIPTION))
+    _table_parser(sub.add_parser("table", help=TABLE_HELP, description=TABLE_HELP))
+    _export_parser(sub.add_parser("export", help=EXPORT_HELP, description=EXPORT_HELP))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m model.cli {info,table,export} ...``."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    commands = {"info": info_main, "table": table_main, "export": export_main}
-    if not argv or argv[0] not in commands:
-        print("usage: python -m model.cli {info,table,export} [options]", file=sys.stderr)
-        return 2
-    return commands[argv[0]](argv[1:])
+    ap = argparse.ArgumentParser(prog="python -m model.cli", description="the model zoo")
+    _add_actions(ap.add_subparsers(dest="action", required=True, metavar="ACTION"))
+    try:
+        return _run(ap, sys.argv[1:] if argv is None else argv)
+    except SystemExit as exc:  # argparse: usage errors exit 2, --help 0
+        return int(exc.code or 0)
+
+
+def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
+    """Add ``navsvc model {info,table,export} ...`` (the ``navsvc.commands`` entry point)."""
+    p = sub.add_parser("model", help="the model zoo: parameter and MAC counts (info, table), export",
+                       description="The OS-FPI model zoo. ACTION: info (one variant's params and GMac), table "
+                                   "(every variant beside the paper), export (TorchScript / ONNX); "
+                                   "navsvc model ACTION --help for its options.")
+    _add_actions(p.add_subparsers(dest="action", required=True, metavar="ACTION"))
+    return (ModelError,)
 
 
 if __name__ == "__main__":
     sys.exit(main())
-
-
-def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
-    """Add ``navsvc model {info,table} ...`` (the ``navsvc.commands`` entry point)."""
-    p = sub.add_parser("model", help="the model zoo: parameter and MAC counts (info, table), export")
-    p.add_argument("action", choices=["info", "table", "export"])
-    p.add_argument("args", nargs=argparse.REMAINDER)
-    p.set_defaults(func=lambda a: {"info": info_main, "table": table_main, "export": export_main}[a.action](a.args))
-    return (ModelError,)
