@@ -34,6 +34,7 @@ from rasterio.errors import NotGeoreferencedWarning, RasterioError
 from rasterio.transform import from_bounds
 
 from .errors import MapBuildError, MapError
+from .progress import watching_files
 from .source import PathLike, Placed, describe_inputs, mosaic_vrt_xml
 
 log = logging.getLogger(__name__)
@@ -60,7 +61,8 @@ def write_cog(vrt_xml: str, out: PathLike, *, compress: str = "JPEG", quality: i
         vrt = Path(tmp) / "mosaic.vrt"
         vrt.write_text(vrt_xml, encoding="utf-8")
         try:
-            rasterio.shutil.copy(str(vrt), str(out), driver="COG", **opts)
+            with watching_files(f"map build {out.name}", out):
+                rasterio.shutil.copy(str(vrt), str(out), driver="COG", **opts)
         except (RasterioError, OSError) as exc:
             raise MapBuildError(f"{out}: cannot write COG: {exc}".splitlines()[0][:500]) from exc
     log.info("wrote %s", out)

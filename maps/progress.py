@@ -20,8 +20,11 @@ from __future__ import annotations
 
 import logging
 import sys
+import threading
 import time
-from typing import Callable, TextIO
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Callable, Iterator, TextIO
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +73,7 @@ class Progress:
         isatty = getattr(self._stream, "isatty", None)
         return bool(isatty and isatty())
 
-    def text(self, done: int, detail: str = "", fraction: float | None = None) -> str:
+    def text(self, done: int, detail: str = "", fraction: float | None = None, final: bool = False) -> str:
         """The progress line for ``done`` items: rate over those done since the start, ETA from the remaining items
         or, given, from ``fraction`` (the job's own measure of how far it is, 0..1, e.g. a wall-time schedule)."""
         elapsed = self._clock() - self._t0
@@ -82,11 +85,12 @@ class Progress:
         if detail:
             parts.append(detail)
         parts.append(f"{rate:.2f} {self.unit}/s" if rate < 10 else f"{rate:.0f} {self.unit}/s")
-        if fraction is not None:
-            if fraction >= 1:
-                parts.append(f"took {format_duration(elapsed)}")
-            else:
-                parts.append(f"ETA {format_duration(elapsed * (1 - fraction) / fraction) if fraction > 0 else '?'}")
+        if final or (fraction is not None and fraction >= 1):
+            parts.append(f"took {format_duration(elapsed)}")
+        elif fraction is not None:
+            parts.append(f"ETA {format_duration(elapsed * (1 - fraction) / fraction) if fraction > 0 else '?'}")
+        else:
+            parts.append(f"{format_duration(elapsed)} so far")
         return ", ".join(parts)
 
     def update(self, done: int, detail: "str | Callable[[], str]" = "", fraction: float | None = None) -> None:
@@ -114,7 +118,7 @@ class Progress:
             self._done = done
         if not self.enabled:
             return
-        line = self.text(self._done, detail() if callable(detail) else detail, fraction)
+        line = self.text(self._done, detail() if callable(detail) else detail, fraction, final=True)
         if self.tty:
             self._write_tty(line)
             self._stream.write("\n")
@@ -145,3 +149,36 @@ class Progress:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _bytes_under(folder: Path, prefix: str) -> int:
+    total = 0
+    for p in folder.glob(f"{prefix}*"):
+        try:
+            total += p.stat().st_size
+        except OSError:  # written and removed between the listing and the stat (a temporary file)
+            pass
+    return total
+
+
+@contextmanager
+def watching_files(label: str, out: Path, tick_s: float = 1.0, **kwargs) -> Iterator[Progress]:
+    """Progress of one call we cannot hook into (GDAL writing a COG): megabytes written so far to ``out`` and its
+    temporary siblings (``out.*``: overviews first), in the job's lines, from a thread that looks every ``tick_s``."""
+    out = Path(out)
+    progress = Progress(label, None, "MB", **kwargs)
+    stop = threading.Event()
+
+    def look() -> None:
+        while not stop.wait(tick_s):
+            progress.update(_bytes_under(out.parent, out.name) // 2**20)
+
+    watcher = threading.Thread(target=look, name="progress-watch", daemon=True)
+    watcher.start()
+    try:
+        yield progress
+    finally:
+        stop.set()
+        watcher.join()
+        progress.close()
+    progress.finish(done=_bytes_under(out.parent, out.name) // 2**20)

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import io
 import logging
+import time
 
 import pytest
 
-from maps.progress import Progress, format_duration
+from maps.progress import Progress, format_duration, watching_files
 
 
 class Clock:
@@ -52,8 +53,9 @@ def test_every_n_items_and_unknown_total(info):
     for done in range(1, 10):
         clock.t += 1
         p.update(done)
-    assert p.lines == ["map build: 1 tiles, 1.00 tiles/s", "map build: 4 tiles, 1.00 tiles/s",
-                       "map build: 8 tiles, 1.00 tiles/s"]
+    p.finish()
+    assert p.lines == ["map build: 1 tiles, 1.00 tiles/s, 1 s so far", "map build: 4 tiles, 1.00 tiles/s, 4 s so far",
+                       "map build: 8 tiles, 1.00 tiles/s, 8 s so far", "map build: 9 tiles, 1.00 tiles/s, took 9 s"]
 
 
 def test_a_terminal_gets_one_rewritten_line(info):
@@ -98,3 +100,31 @@ def test_bad_intervals_are_named():
         Progress("x", every_s=0)
     with pytest.raises(ValueError, match="every_n must be >= 1, got 0"):
         Progress("x", every_n=0)
+
+
+def test_watching_files_reports_megabytes_written(info, tmp_path):
+    out = tmp_path / "map.tif"
+    with watching_files("map build map.tif", out, tick_s=0.01, every_s=1e9) as p:
+        (tmp_path / "map.tif.ovr.tmp").write_bytes(b"x" * 2**20)
+        time.sleep(0.2)
+        (tmp_path / "map.tif.ovr.tmp").unlink()
+        out.write_bytes(b"x" * 3 * 2**20)
+    assert p.lines[0].startswith("map build map.tif: ") and " MB, " in p.lines[0]
+    assert p.lines[-1].startswith("map build map.tif: 3 MB, ") and ", took " in p.lines[-1], p.lines
+
+
+def test_watching_files_says_nothing_more_after_a_failure(info, tmp_path):
+    with pytest.raises(OSError), watching_files("map build x.tif", tmp_path / "x.tif", tick_s=10) as p:
+        raise OSError("disk full")
+    assert p.lines == []
+
+
+def test_map_build_reports_its_progress(tmp_path, caplog, capsys):
+    from navsvc.cli import main
+    from tests.maps.helpers import write_map
+
+    caplog.set_level(logging.INFO, logger="maps.progress")
+    a = write_map(tmp_path / "a.tif", 32632, half_m=150.0)
+    assert main(["map", "build", "--out", str(tmp_path / "m.tif"), "--inputs", str(a)]) == 0
+    lines = [r.getMessage() for r in caplog.records if r.name == "maps.progress"]
+    assert lines and lines[-1].startswith("map build m.tif: ") and " MB, " in lines[-1] and "took" in lines[-1]
