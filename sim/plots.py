@@ -1,11 +1,14 @@
-"""PNG plots of a replay, drawn with OpenCV (no plotting library), written beside ``report.json``.
+"""PNG plots of a replay, drawn with OpenCV (no plotting library), written beside ``report.json``; each carries a
+title line with the sequence, the localizer and the key numbers (:func:`title`).
 
-- ``trajectory.png``: the ground truth (magenta line, :data:`TRUTH_BGR`) and the fixes (dots: accepted by the
-  autopilot :data:`ACCEPTED_BGR`, refused :data:`REFUSED_BGR`) over the map. The map part is the first
-  ``map_px`` rows: a north-up :meth:`maps.Mosaic.crop` of ``side_m`` metres centred on WGS84
-  (``center_lat_deg``, ``center_lon_deg``), recorded in the report's ``plots.trajectory``, so any point can be placed
-  on it: a point ``north_m`` / ``east_m`` from the centre lies in pixel row ``floor(map_px / 2 - north_m / gsd)``,
-  column ``floor(map_px / 2 + east_m / gsd)``, ``gsd = side_m / map_px``; a legend strip follows.
+- ``trajectory.png``: the ground truth (magenta line, :data:`TRUTH_BGR`), the estimated track (the positions sent,
+  joined in time order, :data:`ESTIMATE_BGR`), the fixes (dots: accepted by the autopilot :data:`ACCEPTED_BGR`,
+  refused :data:`REFUSED_BGR`) and each fix's error (a thin segment from the fix to its frame's truth,
+  :data:`ERROR_BGR`) over the map. The map part is the first ``map_px`` rows: a north-up :meth:`maps.Mosaic.crop`
+  of ``side_m`` metres centred on WGS84 (``center_lat_deg``, ``center_lon_deg``), recorded in the report's
+  ``plots.trajectory``, so any point can be placed on it: a point ``north_m`` / ``east_m`` from the centre lies in
+  pixel row ``floor(map_px / 2 - north_m / gsd)``, column ``floor(map_px / 2 + east_m / gsd)``,
+  ``gsd = side_m / map_px``; a legend strip and the title strip follow.
 - ``error_time.png``: each fix's error (m) against sequence time (s), over the reported 1-sigma (dark band) and
   2-sigma (light band) of that fix; frames without a fix are ticks on the time axis.
 - ``error_cdf.png``: the share of fixes (and of all frames) with error <= x, via
@@ -30,10 +33,13 @@ from .scoring import FrameResult, ReplayReport
 log = logging.getLogger(__name__)
 
 TRUTH_BGR = (255, 0, 255)
+ESTIMATE_BGR = (40, 170, 0)
 ACCEPTED_BGR = (230, 160, 0)
 REFUSED_BGR = (0, 140, 255)
+ERROR_BGR = (0, 0, 210)
 MAP_PX = 800
 LEGEND_PX = 36
+TITLE_PX = 28
 MIN_SIDE_M = 100.0
 MAX_FIX_OFFSET_M = 500.0  # fixes further than this from their truth do not widen the map
 
@@ -45,8 +51,27 @@ def _write(path: Path, image: np.ndarray) -> Path:
     return path
 
 
-def trajectory_plot(results: Sequence[FrameResult], mosaic: Mosaic, path: Path, map_px: int = MAP_PX) -> dict:
-    """Draw truth and fixes over a north-up crop of ``mosaic``; returns the crop's georeference for the report."""
+def title(report: ReplayReport) -> str:
+    """``SEQUENCE | LOCALIZER | fixes F/N | median M m | p95 P m | accepted A`` (ASCII: OpenCV's fonts)."""
+    def m(v: float | None) -> str:
+        return "-" if v is None else f"{v:.1f} m"
+
+    return (f"{report.sequence} | {report.localizer} | fixes {report.fixes}/{report.frames} | median error "
+            f"{m(report.error_m.get('median'))} | p95 {m(report.error_m.get('p95'))} | accepted by {report.autopilot} "
+            f"{report.accepted_fixes}")
+
+
+def _fit(text: str, width_px: int, scale: float = 0.5) -> str:
+    """``text`` cut (with ``...``) to fit ``width_px`` in :data:`FONT` at ``scale``."""
+    while text and cv2.getTextSize(text, FONT, scale, 1)[0][0] > width_px:
+        text = text[:-4] + "..."
+    return text
+
+
+def trajectory_plot(results: Sequence[FrameResult], mosaic: Mosaic, path: Path, map_px: int = MAP_PX,
+                    heading: str = "") -> dict:
+    """Draw truth, estimated track, fixes and their errors over a north-up crop of ``mosaic``, ``heading`` in the
+    title strip; returns the crop's georeference for the report."""
     truth = [(r.truth_lat_deg, r.truth_lon_deg) for r in results if r.truth_lat_deg is not None]
     if not truth:
         raise ValueError("no ground truth to plot")
@@ -61,28 +86,40 @@ def trajectory_plot(results: Sequence[FrameResult], mosaic: Mosaic, path: Path, 
     side_m = max(MIN_SIDE_M, 1.15 * max(max(pts_e) - min(pts_e), max(pts_n) - min(pts_n)) + 40.0)
     lat_c, lon_c = (float(v) for v in mosaic.frame.to_latlon(ce, cn))
     window = mosaic.crop(lat_c, lon_c, side_m, map_px)
-    img = np.full((map_px + LEGEND_PX, map_px, 3), 255, np.uint8)
+    img = np.full((map_px + LEGEND_PX + TITLE_PX, map_px, 3), 255, np.uint8)
     img[:map_px] = cv2.cvtColor(window.image, cv2.COLOR_RGB2BGR)
 
     def px(lat: float, lon: float) -> tuple[int, int]:
         row, col = window.latlon_to_pixel(lat, lon)  # pixel corners at integers: pixel (r, c) spans [r, r + 1)
         return int(math.floor(col)), int(math.floor(row))  # the OpenCV point (x, y) of the pixel holding it
 
-    for r in results:
-        if r.fixed and r.fix_lat_deg is not None:
-            cv2.circle(img, px(r.fix_lat_deg, r.fix_lon_deg), 4, ACCEPTED_BGR if r.accepted else REFUSED_BGR, -1,
-                       cv2.LINE_AA)
+    fixes = [r for r in results if r.fixed and r.fix_lat_deg is not None and r.fix_lon_deg is not None]
+    for r in fixes:  # each fix's error: fix -> its frame's truth
+        if r.truth_lat_deg is not None:
+            cv2.line(img, px(r.fix_lat_deg, r.fix_lon_deg), px(r.truth_lat_deg, r.truth_lon_deg), ERROR_BGR, 1,
+                     cv2.LINE_AA)
+    if len(fixes) > 1:
+        estimate = np.array([px(r.fix_lat_deg, r.fix_lon_deg) for r in sorted(fixes, key=lambda r: r.t_s)], np.int32)
+        cv2.polylines(img, [estimate], False, ESTIMATE_BGR, 2, cv2.LINE_AA)
+    for r in fixes:
+        cv2.circle(img, px(r.fix_lat_deg, r.fix_lon_deg), 4, ACCEPTED_BGR if r.accepted else REFUSED_BGR, -1,
+                   cv2.LINE_AA)
     track = np.array([px(lat, lon) for lat, lon in truth], np.int32)
     cv2.polylines(img, [track], False, TRUTH_BGR, 3, cv2.LINE_8)
     y = map_px + 24
-    for x, colour, label, dot in ((10, TRUTH_BGR, "truth", False), (110, ACCEPTED_BGR, "fix (accepted)", True),
-                                  (290, REFUSED_BGR, "fix (refused)", True)):
+    legend = ((10, TRUTH_BGR, "truth", False), (90, ESTIMATE_BGR, "estimate", False),
+              (190, ACCEPTED_BGR, "fix (accepted)", True), (340, REFUSED_BGR, "fix (refused)", True),
+              (480, ERROR_BGR, "error", False))
+    for x, colour, label, dot in legend:
         if dot:
             cv2.circle(img, (x + 8, y - 5), 5, colour, -1, cv2.LINE_AA)
         else:
-            cv2.line(img, (x, y - 5), (x + 18, y - 5), colour, 3)
+            cv2.line(img, (x, y - 5), (x + 18, y - 5), colour, 1 if colour == ERROR_BGR else 3)
         cv2.putText(img, label, (x + 24, y), FONT, 0.5, (30, 30, 30), 1, cv2.LINE_AA)
-    cv2.putText(img, f"{side_m:.0f} m across, north up", (map_px - 230, y), FONT, 0.5, (30, 30, 30), 1, cv2.LINE_AA)
+    cv2.putText(img, f"{side_m:.0f} m across, north up", (map_px - 200, y), FONT, 0.45, (30, 30, 30), 1, cv2.LINE_AA)
+    if heading:
+        cv2.putText(img, _fit(heading, map_px - 20), (10, map_px + LEGEND_PX + 18), FONT, 0.5, (0, 0, 0), 1,
+                    cv2.LINE_AA)
     _write(path, img)
     return {"file": path.name, "center_lat_deg": lat_c, "center_lon_deg": lon_c, "side_m": side_m, "map_px": map_px,
             "north_up": True}
@@ -95,10 +132,11 @@ def _ticks(lo: float, hi: float, n: int = 6) -> list[float]:
     return [i * step for i in range(math.ceil(lo / step), math.floor(hi / step) + 1)]
 
 
-def error_time_plot(results: Sequence[FrameResult], path: Path, size: tuple[int, int] = (900, 480)) -> Path:
-    """Error of each fix against time over its reported 1- and 2-sigma bands."""
+def error_time_plot(results: Sequence[FrameResult], path: Path, size: tuple[int, int] = (900, 500),
+                    heading: str = "") -> Path:
+    """Error of each fix against time over its reported 1- and 2-sigma bands, ``heading`` above."""
     w, h = size
-    left, right, top, bottom = 70, 20, 40, 50
+    left, right, top, bottom = 70, 20, 60, 50
     img = np.full((h, w, 3), 255, np.uint8)
     fixed = [r for r in results if r.fixed and r.error_m is not None]
     t0 = min((r.t_s for r in results), default=0.0)
@@ -133,18 +171,21 @@ def error_time_plot(results: Sequence[FrameResult], path: Path, size: tuple[int,
             cv2.line(img, (a[0], a[1] - 6), (a[0], a[1]), (0, 0, 200), 1)
     for r in fixed:
         cv2.circle(img, px(r.t_s, r.error_m), 3, (40, 40, 40), -1, cv2.LINE_AA)
+    if heading:
+        cv2.putText(img, _fit(heading, w - left - right), (left, 20), FONT, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, "error (m, dots) vs time (s); bands: reported 1-sigma (dark), 2-sigma (light); red ticks: no fix",
-                (left, 25), FONT, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+                (left, 45), FONT, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     return _write(path, img)
 
 
-def error_cdf_plot(results: Sequence[FrameResult], path: Path) -> Path:
-    """Share of fixes, and of all frames, with error <= x metres."""
+def error_cdf_plot(results: Sequence[FrameResult], path: Path, heading: str = "") -> Path:
+    """Share of fixes, and of all frames, with error <= x metres; ``heading`` in the title."""
     errors = sorted(r.error_m for r in results if r.fixed and r.error_m is not None)
     n_fix, n = len(errors), len(results)
     of_fixes = [(0.0, 0.0)] + [(e, 100.0 * (i + 1) / n_fix) for i, e in enumerate(errors)]
     of_frames = [(0.0, 0.0)] + [(e, 100.0 * (i + 1) / n) for i, e in enumerate(errors)] if n else []
-    return line_chart({"of fixes": of_fixes, "of all frames": of_frames}, path, title="error CDF",
+    return line_chart({"of fixes": of_fixes, "of all frames": of_frames}, path,
+                      title=f"error CDF: {heading}" if heading else "error CDF",
                       xlabel="horizontal error (m)", ylabel="share (%)", ylim=(0.0, 100.0),
                       hlines={"50 %": 50.0, "95 %": 95.0})
 
@@ -153,12 +194,14 @@ def write_plots(report: ReplayReport, folder: str | Path, map_path: str | Path) 
     """The three plots into ``folder``; returns what goes into the report's ``plots`` (file names and the
     trajectory's georeference). A trajectory that cannot be drawn is logged and left out."""
     folder = Path(folder)
+    heading = title(report)
     plots: dict = {}
     try:
         with Mosaic(map_path) as mosaic:
-            plots["trajectory"] = trajectory_plot(report.per_frame, mosaic, folder / "trajectory.png")
+            plots["trajectory"] = trajectory_plot(report.per_frame, mosaic, folder / "trajectory.png",
+                                                  heading=heading)
     except (MapError, ValueError) as exc:
         log.warning("trajectory plot not drawn: %s", exc)
-    plots["error_time"] = {"file": error_time_plot(report.per_frame, folder / "error_time.png").name}
-    plots["error_cdf"] = {"file": error_cdf_plot(report.per_frame, folder / "error_cdf.png").name}
+    plots["error_time"] = {"file": error_time_plot(report.per_frame, folder / "error_time.png", heading=heading).name}
+    plots["error_cdf"] = {"file": error_cdf_plot(report.per_frame, folder / "error_cdf.png", heading=heading).name}
     return plots

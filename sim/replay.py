@@ -116,7 +116,8 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
     rules with :func:`output_params` and then ``autopilot_params`` over its defaults."""
     hfov = hfov_deg if hfov_deg is not None else sequence.hfov_deg
     if hfov is None:
-        raise SequenceError(f"{sequence.name}: camera field of view unknown: give --hfov-deg or a camera.json")
+        raise SequenceError(f"{sequence.name}: camera field of view unknown: give --hfov-deg, a camera.json "
+                            f"({{\"hfov_deg\": ...}}) or a footprint_width_m column in flight.csv")
     if output not in OUTPUTS:
         raise SimConfigError(f"replay output must be one of {', '.join(OUTPUTS)}, got {output!r}")
     if autopilot not in AUTOPILOTS:

@@ -1,7 +1,7 @@
 """Replay sequences: frames with capture time, ground truth and the telemetry an autopilot would have sent.
 
 :class:`FolderCsvSequence` reads a folder holding ``flight.csv`` (one row per photo, in flight order), the photos
-(in ``photos/`` or beside the CSV) and optionally ``camera.json`` ({"hfov_deg": ...}). Columns used:
+(in ``photos/`` or beside the CSV) and optionally ``camera.json`` ({"hfov_deg": ...}). Columns:
 
 | column | meaning |
 |---|---|
@@ -11,6 +11,15 @@
 | ``image_up_azimuth_deg`` | direction the photo's top edge faces, degrees clockwise from north (stands in for yaw) |
 | ``agl_m`` | height above ground, m |
 | ``gps_alt_m`` (optional) | GNSS altitude above mean sea level, m |
+| ``footprint_width_m`` (optional) | ground width the photo covers, m (the field of view without ``camera.json``) |
+
+The camera's field of view comes from ``camera.json``, else from ``footprint_width_m`` (the median over the rows of
+``2 atan(footprint_width_m / (2 agl_m))``), else from the replay's ``--hfov-deg``; with none of them the replay stops
+with that error. With both, ``footprint_width_m`` is checked against ``camera.json`` (a warning beyond 5 %).
+
+``gps_lat``, ``gps_lon`` (the photo's own GNSS: the replay sends GNSS for the first frame only, from the truth) and
+``affine_anisotropy`` are known and not used (logged at INFO); any other column gets a warning (a misspelt name
+would otherwise be ignored silently).
 """
 
 from __future__ import annotations
@@ -18,7 +27,9 @@ from __future__ import annotations
 import abc
 import csv
 import json
+import logging
 import math
+import statistics
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -26,7 +37,14 @@ from typing import Iterator
 
 from .errors import SequenceError
 
+log = logging.getLogger(__name__)
+
 REQUIRED_COLUMNS = ("file", "time", "center_lat", "center_lon", "image_up_azimuth_deg", "agl_m")
+OPTIONAL_COLUMNS = ("gps_alt_m", "footprint_width_m")
+UNUSED_COLUMNS = {"gps_lat": "the photo's own GNSS (the replay sends GNSS for the first frame only, from the truth)",
+                  "gps_lon": "the photo's own GNSS",
+                  "affine_anisotropy": "how far the photo is from nadir (the replay assumes a level camera)"}
+HFOV_MISMATCH = 0.05  # footprint_width_m vs camera.json: warn beyond this relative difference
 
 
 @dataclass(frozen=True)
@@ -102,8 +120,9 @@ class FolderCsvSequence(Sequence):
         self.name = self.folder.name
         photos = self.folder / "photos"
         self.photo_dir = photos if photos.is_dir() else self.folder
-        self.hfov_deg = self._read_camera()
+        camera_hfov = self._read_camera()
         self._items = self._read_csv()
+        self.hfov_deg = self._field_of_view(camera_hfov)
 
     def _read_camera(self) -> float | None:
         path = self.folder / "camera.json"
@@ -122,6 +141,7 @@ class FolderCsvSequence(Sequence):
             missing = [c for c in REQUIRED_COLUMNS if c not in header]
             if missing:
                 raise SequenceError(f"{self.csv_path}: missing column(s) {', '.join(missing)}")
+            self._note_columns(header)
             rows = list(reader)
         if not rows:
             raise SequenceError(f"{self.csv_path}: no rows")
@@ -138,12 +158,43 @@ class FolderCsvSequence(Sequence):
             if items and t_us < items[-1].t_us:
                 raise SequenceError(f"{where}: time goes backwards ({row['time']})")
             alt_msl = _float(row, "gps_alt_m", where) if row.get("gps_alt_m") not in (None, "") else None
+            if row.get("footprint_width_m") not in (None, ""):
+                width, agl = _float(row, "footprint_width_m", where), _float(row, "agl_m", where)
+                if width <= 0 or agl <= 0:
+                    raise SequenceError(f"{where}: footprint_width_m and agl_m must be > 0, got {width!r} and "
+                                        f"{agl!r}")
+                self._footprint_hfov.append(math.degrees(2 * math.atan(width / (2 * agl))))
             items.append(SequenceItem(
                 index=i, t_us=t_us, image_path=self.photo_dir / row["file"],
                 truth_lat_deg=_float(row, "center_lat", where), truth_lon_deg=_float(row, "center_lon", where),
                 yaw_deg=_float(row, "image_up_azimuth_deg", where) % 360.0,
                 alt_agl_m=_float(row, "agl_m", where), alt_msl_m=alt_msl))
         return items
+
+    def _note_columns(self, header: list[str]) -> None:
+        self._footprint_hfov: list[float] = []
+        unused = [c for c in header if c in UNUSED_COLUMNS]
+        unknown = [c for c in header if c not in (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS, *UNUSED_COLUMNS)]
+        if unused:
+            log.info("%s: column(s) not used: %s", self.csv_path,
+                     "; ".join(f"{c}: {UNUSED_COLUMNS[c]}" for c in unused))
+        if unknown:
+            log.warning("%s: unknown column(s) %s ignored (known: %s)", self.csv_path, ", ".join(unknown),
+                        ", ".join((*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS, *UNUSED_COLUMNS)))
+
+    def _field_of_view(self, camera_hfov: float | None) -> float | None:
+        """camera.json's field of view, checked against footprint_width_m; else footprint_width_m's; else None."""
+        if not self._footprint_hfov:
+            return camera_hfov
+        from_footprint = statistics.median(self._footprint_hfov)
+        if camera_hfov is None:
+            log.info("%s: field of view %.1f deg from footprint_width_m / agl_m (no camera.json)", self.csv_path,
+                     from_footprint)
+            return from_footprint
+        if abs(from_footprint / camera_hfov - 1) > HFOV_MISMATCH:
+            log.warning("%s: footprint_width_m / agl_m give a field of view of %.1f deg, camera.json says %.1f deg "
+                        "(used)", self.csv_path, from_footprint, camera_hfov)
+        return camera_hfov
 
     def __iter__(self) -> Iterator[SequenceItem]:
         return iter(self._items)

@@ -110,7 +110,10 @@ def line_chart(series: dict[str, Sequence[tuple[float, float]]], path: str | Pat
         yy = legend_y + 22 * (len(series) + j) + 10
         _marker(img, (w - right + 22, yy), m, (60, 60, 60))
         cv2.putText(img, label[:26], (w - right + 40, yy + 5), FONT, 0.42, (30, 30, 30), 1, cv2.LINE_AA)
-    cv2.putText(img, title, (left, 30), FONT, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+    scale = 0.6 if cv2.getTextSize(title, FONT, 0.6, 1)[0][0] <= w - left - 10 else 0.45  # a long title: smaller
+    while cv2.getTextSize(title, FONT, scale, 1)[0][0] > w - left - 10 and len(title) > 4:
+        title = title[:-4] + "..."
+    cv2.putText(img, title, (left, 30), FONT, scale, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, xlabel, ((left + w - right) // 2 - 4 * len(xlabel), h - 15), FONT, 0.5, (0, 0, 0), 1,
                 cv2.LINE_AA)
     label_img = np.full((20, 9 * len(ylabel) + 10, 3), 255, np.uint8)
