@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from maps.progress import Progress
 from model import campaign
 from model.data.pairs import PairSampler, pairs_to_tensors
 from model.data.raster import load_ground_raster
@@ -302,6 +301,8 @@ class Trainer:
                          "ma40", "ma50"])
         if self.val and not self._has_val_row(self.step):  # a new curve (or a new campaign) starts with a point
             self._log_val(vw, vfile)
+        from maps.progress import Progress  # here, not at import: the GPU path imports no maps module (lazy maps)
+
         last_ckpt = time.monotonic()
         window_t, window_n = time.monotonic(), 0
         bar = Progress(f"train {c.arch}", None if c.minutes else min(c.steps, c.max_steps or c.steps), "steps",
