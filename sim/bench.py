@@ -9,8 +9,8 @@ Sections (each in its own subprocess, so timings do not share warm caches and ea
 4. guard: the fast path's post-processed peak against float32 on UL14-layout sets generated from the embedded data
    (the Seneca photos, and views rendered from the Seneca map with the hard shift profile).
 
-Writes ``bench.json`` and, with ``--readme README.md``, the README's performance block between the
-``<!-- BENCH-RESULTS -->`` markers. ``--quick`` shortens every section (for trying the command, not for numbers).
+Writes ``bench.json`` and, with ``--page docs/performance.md`` (what ``make bench`` passes; ``--readme`` is the old
+name), the page's performance block between the ``<!-- BENCH-RESULTS -->`` markers. ``--quick`` shortens every section (for trying the command, not for numbers).
 """
 
 from __future__ import annotations
@@ -155,8 +155,8 @@ def machine() -> dict[str, Any]:
             "system": platform.platform()}
 
 
-def readme_block(r: dict[str, Any]) -> str:
-    """The README's performance section body, from a bench.json dict."""
+def page_block(r: dict[str, Any]) -> str:
+    """The performance block of docs/performance.md, from a bench.json dict."""
     m = r["machine"]
     lines = [MARK_BEGIN, "",
              f"Machine: {m['cpu']}, {m['cores']} cores, {m['memory_gb']} GB; {m['system']}; measured "
@@ -216,19 +216,21 @@ def readme_block(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def write_readme(readme: Path, block: str) -> None:
-    text = readme.read_text(encoding="utf-8")
+def write_page(page: Path, block: str) -> None:
+    """Replace the BENCH-RESULTS block of the markdown ``page`` (docs/performance.md) with ``block``."""
+    text = page.read_text(encoding="utf-8")
     if MARK_BEGIN not in text or MARK_END not in text:
-        raise SystemExit(f"{readme}: no {MARK_BEGIN!r} ... {MARK_END!r} block to fill")
+        raise SystemExit(f"{page}: no {MARK_BEGIN!r} ... {MARK_END!r} block to fill")
     head, rest = text.split(MARK_BEGIN, 1)
     _, tail = rest.split(MARK_END, 1)
-    readme.write_text(head + block + tail, encoding="utf-8")
+    page.write_text(head + block + tail, encoding="utf-8")
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__.splitlines()[0])
     p.add_argument("--out", default="bench.json")
-    p.add_argument("--readme", help="fill this README's BENCH-RESULTS block")
+    p.add_argument("--page", "--readme", dest="page",
+                   help="fill this page's BENCH-RESULTS block (make bench: docs/performance.md)")
     p.add_argument("--quick", action="store_true", help="short runs, to try the command (numbers not for quoting)")
     p.add_argument("--sections", default="model,maps,daemon,guard")
     p.add_argument("--localizers", default="ncc,osfpi", help="daemon section: localizers to replay")
@@ -262,10 +264,10 @@ def main(argv: list[str] | None = None) -> int:
             sys.stderr.write(f"bench: {name} done in {time.perf_counter() - t:.0f} s\n")
     res["wall_s"] = old_wall + time.perf_counter() - t0
     Path(args.out).write_text(json.dumps(res, indent=2) + "\n", encoding="utf-8")
-    block = readme_block(res)
+    block = page_block(res)
     print(block)
-    if args.readme:
-        write_readme(Path(args.readme), block)
+    if args.page:
+        write_page(Path(args.page), block)
     return 0
 
 
