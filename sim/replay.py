@@ -146,7 +146,8 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
             emulator.wait_for_companion(timeout_s=5.0)
             matcher = _Matcher(output, daemon, emulator)
             observations: list[FrameObservation] = []
-            progress = Progress(f"replay {sequence.name} ({localizer})", len(items), "frames")
+            # a line every 8 s after a frame: within 10 s even at 2 s a frame (sift on 2 loaded cores: 1.5 s)
+            progress = Progress(f"replay {sequence.name} ({localizer})", len(items), "frames", every_s=8.0)
             t_start = time.perf_counter()
             for item in items:
                 progress.update(len(observations), lambda: progress_detail(observations))
