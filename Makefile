@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 REPORT_DIR ?= reports/demo
 
-.PHONY: demo test bench setup clean readme-demo suite
+.PHONY: demo test bench setup clean readme-demo suite wrong-maps calibration
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,21 @@ SUITE_DIR ?= reports/suite
 suite: $(STAMP)
 	$(VENV)/bin/navsvc replay --suite data/seneca $(if $(wildcard $(SHARED_FLIGHTS)),--suite $(SHARED_FLIGHTS)) \
 		--localizer ncc --report $(SUITE_DIR)
+
+SHARED_MAPS ?= ../shared/data/orthophotos
+WRONG_MAPS_DIR ?= reports/wrong_maps
+
+# the same flights over every other map on their grid, their map shifted and mirrored: no fix_type 3 may be sent
+wrong-maps: $(STAMP)
+	$(VENV)/bin/navsvc replay --suite data/seneca $(if $(wildcard $(SHARED_FLIGHTS)),--suite $(SHARED_FLIGHTS)) \
+		$(if $(wildcard $(SHARED_MAPS)),--wrong-maps $(SHARED_MAPS),--wrong-maps data/seneca) \
+		--localizer ncc --report $(WRONG_MAPS_DIR) --no-plots
+
+# fit ncc's sigma and the track-integrity model on Seneca + rendered training-map flights, check on the rest
+calibration: $(STAMP)
+	$(PY) -m sim.calibration --calibrate data/seneca $(if $(wildcard $(SHARED_MAPS)),--calibrate synthetic:$(SHARED_MAPS)/train) \
+		$(if $(wildcard $(SHARED_FLIGHTS)),--check $(SHARED_FLIGHTS)) $(if $(wildcard $(SHARED_MAPS)),--check synthetic:$(SHARED_MAPS)/val) \
+		--json reports/calibration.json
 
 readme-demo: $(STAMP)
 	$(PY) -m sim.readme_table README.md $(REPORT_DIR)/ncc/report.json $(REPORT_DIR)/sift/report.json

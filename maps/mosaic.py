@@ -127,6 +127,17 @@ class Mosaic:
         self._bands = rgb_indexes(self._ds)
         self._all_valid = (self._ds.nodata is None and all(
             flags == [MaskFlags.all_valid] for flags in self._ds.mask_flag_enums))
+        if self._all_valid:
+            try:
+                black = unmasked_black_fraction(self._ds, self._bands)
+            except RasterioError as exc:
+                self._ds.close()
+                raise MapReadError(f"{self.label}: cannot read the map's pixels: {exc}".splitlines()[0][:500]) from exc
+            if black >= BLACK_WARN_FRACTION:
+                log.warning("%s: no nodata value and no mask, but %.0f %% of the map is pure black (0 in every "
+                            "band): the corners a reprojection leaves? They count as valid map and are searched; "
+                            "mark them: gdal_edit.py -a_nodata 0, or warp with gdalwarp -dstalpha",
+                            self.label, 100.0 * black)
         self._levels = [_Level(1.0, None, self._ds)] + [
             _Level(self._ds.width / math.ceil(self._ds.width / f), self._overview_opener(i))
             for i, f in enumerate(self._ds.overviews(1))]
@@ -351,6 +362,19 @@ class Mosaic:
         if not valid.any():
             raise WindowOutsideMapError(f"{where} has no valid map pixel")
         return image, valid
+
+
+#: a map without nodata or mask of which at least this share is pure black gets a warning at open
+BLACK_WARN_FRACTION = 0.05
+
+
+def unmasked_black_fraction(ds, bands: Sequence[int], max_px: int = 512) -> float:
+    """The share of pixels of ``ds`` (read decimated to at most ``max_px`` a side) that are 0 in every band of
+    ``bands``: on a map with no nodata and no mask, usually no-data that nobody marked."""
+    k = max(1, math.ceil(max(ds.width, ds.height) / max_px))
+    shape = (len(bands), max(1, ds.height // k), max(1, ds.width // k))
+    data = ds.read(list(bands), out_shape=shape, resampling=Resampling.nearest)
+    return float((data == 0).all(axis=0).mean())
 
 
 def open_mosaic(paths: PathLike | Sequence[PathLike], **kwargs) -> Mosaic:

@@ -23,12 +23,15 @@ from .errors import ConfigError
 #: outputs the daemon knows; ``gps_input`` is implemented here, the others by ``navsvc/outputs/<name>.py``
 KNOWN_OUTPUTS = ("gps_input", "odometry", "vision_position_estimate", "hil_gps", "statustext", "named_value_float")
 
-#: per localizer: ``sigma_scale`` turns its ``sigma_m`` into the filter's measurement noise (inlier scatter);
-#: ``report_scale`` multiplies the reported 1-sigma (covariance by its square) so that it matches the measured RMS
-#: error, wrong matches included. Both fitted on the embedded Seneca replay (README, "Calibration"); ``report_scale``
-#: for ncc refitted (1.5 -> 1.0) once the integrity monitor withheld the risky fixes (RMS sigma 11.9 / error 12.2 m)
-DEFAULT_SIGMA_SCALE = {"ncc": 1.6, "sift": 1.0, "osfpi": 1.0}
+#: per localizer: ``sigma_scale`` turns its ``sigma_m`` into the filter's measurement noise; ``report_scale``
+#: multiplies the reported 1-sigma (covariance by its square). ncc's ``sigma_m`` is the DRMS of its true matches
+#: (``python -m sim.calibration``: ``sigma_px`` 2.0), and the filter takes 2.4 x that (the 1.6 x 3 px it had), since its
+#: noise also stands for what the motion model misses (README, "Track integrity")
+DEFAULT_SIGMA_SCALE = {"ncc": 2.4, "sift": 1.0, "osfpi": 1.0}
 DEFAULT_REPORT_SCALE = {"ncc": 1.0, "sift": 1.0, "osfpi": 1.0}
+#: per localizer: ``(a, b)`` of the confidence likelihood ratio false/true ``exp(a + b c)`` (navsvc/integrity.py),
+#: fitted by ``python -m sim.calibration``; a localizer without one gets ``(0, 0)``: its confidence is no evidence
+DEFAULT_CONFIDENCE_LR = {"ncc": [4.19, -13.9]}
 
 
 @dataclass(frozen=True)
@@ -110,7 +113,15 @@ class EstimatorConfig:
 
     ``hfov_deg`` is copied from ``[camera]`` (or derived from its ``fx``); ``sigma_scale`` maps a localizer name
     to the factor applied to its ``sigma_m`` for the filter, ``report_scale`` to the factor on the reported
-    1-sigma; ``integrity_*`` are the track-integrity monitor's rates and priors (``navsvc/integrity.py``).
+    1-sigma; ``integrity_*`` are the track-integrity monitor's rates and priors (``navsvc/integrity.py``);
+    ``vel_tau_s`` is the filter's velocity decorrelation time (``navsvc/filter.py``; ``inf``: constant velocity);
+    ``fuse_max_false_prob``: a fix inside the innovation gate whose chance of being a false match (its confidence,
+    where it lies against the prior, the false-match rate: ``navsvc/integrity.py``) is above this is not fused but
+    counted as gated, so that a vague prior after a gap does not follow a likely false match; ``init_fixes``: accepted
+    fixes after an initial position before the track is TRACKING and sends good fixes (``navsvc/tracking.py``);
+    ``reacquire_max_false_prob`` > 0: a re-acquisition below ``reacquire_confidence`` (but at least
+    ``accept_confidence``) is also taken when its chance of being a false match is at most this (0: never; measured
+    in README "Track integrity": on the embedded flight it re-acquires a look-alike 324 m off).
 
     Search windows (``navsvc/search.py``): a window's ground side lies in ``[search_side_m, max_search_side_m]``,
     clamped into the localizer's trained range and capped at the longer side of the map's valid extent (a map
@@ -124,13 +135,24 @@ class EstimatorConfig:
     accept_confidence: float = 0.2
     reacquire_confidence: float = 0.4
     confirm_speed_mps: float = 0.0
-    false_match_prob: float = 0.02
-    integrity_accept_rate: float = 0.73
-    integrity_fix_rate: float = 0.83
+    fuse_max_false_prob: float = 0.1
+    init_fixes: int = 2
+    reacquire_max_false_prob: float = 0.0
+    false_match_prob: float = 0.111
+    false_match_prob_after_miss: float = 0.106
+    integrity_accept_rate: float = 0.67
+    integrity_fix_rate: float = 0.12
     integrity_init_map_risk: float = 0.05
+    integrity_init_offset_risk: float = 0.1
+    integrity_offset_sigma_m: float = 100.0
+    integrity_on_map_prob: float = 0.9
+    integrity_prior_tail: list[float] = field(default_factory=lambda: [0.142, 1.70])
+    integrity_confidence_lr: dict[str, list[float]] = field(default_factory=lambda: {
+        k: list(v) for k, v in DEFAULT_CONFIDENCE_LR.items()})
     min_valid_fraction: float = 0.3
     max_speed_mps: float = 25.0
     accel_psd: float = 5.0
+    vel_tau_s: float = 30.0
     gate_d2: float = 9.21
     init_lat_deg: float | None = None
     init_lon_deg: float | None = None
@@ -162,7 +184,7 @@ class GpsInputConfig:
     satellites_visible: int = 10
     hdop_per_m: float = 0.2
     min_confidence_3d: float = 0.05
-    max_integrity_risk: float = 0.03
+    max_integrity_risk: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -243,10 +265,24 @@ _RULES: dict[tuple[str, str], tuple[Callable[[Any], bool], str]] = {
     ("estimator", "n_sigma_window"): (_pos, "> 0"),
     ("estimator", "accept_confidence"): (_unit, "in [0, 1]"), ("estimator", "reacquire_confidence"): (_unit, "in [0, 1]"),
     ("estimator", "confirm_speed_mps"): (_nonneg, ">= 0"),
+    ("estimator", "fuse_max_false_prob"): (lambda v: 0.0 < v <= 1.0, "in (0, 1]"),
+    ("estimator", "reacquire_max_false_prob"): (_unit, "in [0, 1]"),
+    ("estimator", "init_fixes"): (lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1,
+                                  "an integer >= 1"),
     ("estimator", "false_match_prob"): (lambda v: 0.0 <= v < 1.0, "in [0, 1)"),
+    ("estimator", "false_match_prob_after_miss"): (lambda v: 0.0 <= v < 1.0, "in [0, 1)"),
     ("estimator", "integrity_accept_rate"): (_open_unit, "in (0, 1)"),
     ("estimator", "integrity_fix_rate"): (_open_unit, "in (0, 1)"),
     ("estimator", "integrity_init_map_risk"): (_open_unit, "in (0, 1)"),
+    ("estimator", "integrity_init_offset_risk"): (lambda v: 0.0 <= v < 1.0, "in [0, 1)"),
+    ("estimator", "integrity_offset_sigma_m"): (_pos, "> 0"), ("estimator", "vel_tau_s"): (lambda v: v > 0, "> 0"),
+    ("estimator", "integrity_on_map_prob"): (_unit, "in [0, 1]"),
+    ("estimator", "integrity_prior_tail"): (lambda v: len(v) == 2 and 0 <= v[0] < 1 and v[1] >= 1, "[eps, kappa]: "
+                                            "eps in [0, 1), kappa >= 1"),
+    ("estimator", "integrity_confidence_lr"): (lambda v: all(
+        isinstance(x, list) and len(x) == 2 and all(isinstance(y, (int, float)) and not isinstance(y, bool)
+                                                    and math.isfinite(y) for y in x) for x in v.values()),
+        "a table of [a, b] pairs of numbers"),
     ("estimator", "min_valid_fraction"): (_unit, "in [0, 1]"), ("estimator", "max_speed_mps"): (_pos, "> 0"),
     ("estimator", "accel_psd"): (_pos, "> 0"), ("estimator", "gate_d2"): (_pos, "> 0"),
     ("estimator", "init_lat_deg"): (lambda v: isinstance(v, (int, float)) and -90 <= v <= 90, "a number in [-90, 90]"),

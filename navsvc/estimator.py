@@ -35,10 +35,10 @@ from .camera import CameraModel
 from .config import EstimatorConfig
 from .errors import ConfigError
 from .filter import ConstantVelocityFilter, FilterState
-from .integrity import TrackIntegrity, false_match_weight, gate_share
+from .evidence import EvidenceFeed
 from .localizers import Fix, Localizer
 from .preprocess import UavView, prepare_view
-from .search import centre_on_map, fit_to_view, map_extent, refusal, side_bounds
+from .search import centre_on_map, fit_to_view, map_extent, placement_area_m2, refusal, side_bounds
 from .telemetry import Telemetry
 from .tracking import SearchWindow, TrackMonitor, TrackState, coarse_grid, single_window
 
@@ -104,23 +104,26 @@ class Estimator:
         self.localizer = localizer
         self.config = config
         self.camera = camera or CameraModel(hfov_deg=config.hfov_deg)
-        self.filter = ConstantVelocityFilter(config.accel_psd, config.gate_d2, config.max_speed_mps)
-        self.track = TrackMonitor(config.degrade_after, config.lost_after, config.lost_sigma_m)
+        self.filter = ConstantVelocityFilter(config.accel_psd, config.gate_d2, config.max_speed_mps, config.vel_tau_s)
+        self.track = TrackMonitor(config.degrade_after, config.lost_after, config.lost_sigma_m, config.init_fixes)
         self.sigma_scale = float(config.sigma_scale.get(localizer.name, 1.0))
         self.report_scale = float(config.report_scale.get(localizer.name, 1.0))
         self.last_outcome = ""  # accepted / jump / gated / no_fix / map_edge / tilt
         self.last_confidence = 0.0
         self.last_fix_enu: tuple[float, float, float] | None = None  # the best fix of the last frame (diagnostics)
+        self.last_d2: float | None = None  # its innovation against the prior, squared Mahalanobis (diagnostics)
+        self.last_windows = 0  # windows searched for the last frame (diagnostics)
         self._candidate: tuple[int, float, float, float] | None = None  # a jump waiting for confirmation
         self._false_cov = np.zeros((2, 2))  # the reported covariance's false-match term (m^2), see _false_match_cov
-        self.integrity = TrackIntegrity(config.integrity_accept_rate, config.integrity_fix_rate,
-                                        config.integrity_init_map_risk, config.false_match_prob, config.gate_d2)
         self._last_R = np.eye(2) * config.min_sigma_m ** 2 / 2.0  # the last accepted fix's R, sizes a miss's gate
         #: the box around the map's valid pixels (local ENU) and the window side bounds it caps
         self.map_extent = map_extent(mosaic)
         self.bounds = side_bounds(config.search_side_m, config.max_search_side_m,
                                   getattr(localizer, "window_side_range_m", None), self.map_extent)
         self.side_lo_m, self.side_hi_m = self.bounds.lo_m, self.bounds.hi_m
+        #: the integrity monitors (navsvc/evidence.py): ``integrity`` the track's beliefs, ``anchor`` the offset test
+        self.evidence = EvidenceFeed(config, localizer.name, self.map_extent)
+        self.integrity, self.anchor = self.evidence.integrity, self.evidence.anchor
 
     # -- state ------------------------------------------------------------------------------------------------------
     @property
@@ -144,7 +147,8 @@ class Estimator:
                           vel_var=self.config.init_vel_sigma_mps ** 2)
         self.track.restart()
         self._false_cov = np.zeros((2, 2))
-        self.integrity.restart()
+        self.evidence.reset(t_us, float(east), float(north), np.eye(2) * s * s / 2.0,
+                            self.config.init_vel_sigma_mps ** 2)
         self._last_R = np.eye(2) * self.config.min_sigma_m ** 2 / 2.0
         log.info("estimator initialised at lat=%.7f lon=%.7f (1-sigma %.0f m)", lat_deg, lon_deg, s)
 
@@ -167,7 +171,7 @@ class Estimator:
             raise ConfigError("estimator has no initial position")
         cfg = self.config
         self.last_outcome = ""
-        self.last_fix_enu = None
+        self.last_fix_enu = self.last_d2 = None
         view = prepare_view(image, self.camera, telemetry.yaw_deg, telemetry.roll_deg, telemetry.pitch_deg,
                             telemetry.alt_agl_m, cfg.max_tilt_deg, out_px=cfg.view_px)
         if view is None:
@@ -193,6 +197,7 @@ class Estimator:
             windows = [SearchWindow(w.east_m, w.north_m, fit_to_view(w.side_m, footprint, self.bounds))]
         best: tuple[Fix, float, float] | None = None
         searched: list[tuple[float, float]] = []
+        placements_m2: list[float] = []  # per searched window: where a view can be placed on valid map
         for w in windows:
             centre = centre_on_map(w.east_m, w.north_m, w.side_m, self.map_extent)
             # near the map's edges grid windows collapse onto (nearly) the same one: on a map about as wide as the
@@ -203,48 +208,68 @@ class Estimator:
             if any(math.hypot(centre[0] - e, centre[1] - n) < same_m for e, n in searched):
                 continue
             searched.append(centre)
-            found = self._localize(view, SearchWindow(*centre, w.side_m), t_us)
+            found, area = self._localize(view, SearchWindow(*centre, w.side_m), t_us)
+            placements_m2.append(area)
             if found is not None and (best is None or found[0].confidence > best[0].confidence):
                 best = found
+        self.last_windows = len(searched)
         gated_search = state is not TrackState.LOST
+        area0 = placements_m2[0] if placements_m2 else 0.0
         if best is None:
-            if gated_search and self.last_outcome != "map_edge":
-                self.integrity.on_miss(self._gate_share(prior, self._last_R, windows[0].side_m, footprint))
+            if gated_search:
+                self.evidence.miss(prior, self._last_R, area0, footprint, t_us)
             return self._miss(t_us, "map_edge" if self.last_outcome == "map_edge" else "no_fix")
         fix, fe, fn = best
         self.last_fix_enu = (fe, fn, fix.confidence)
         sigma = max(cfg.min_sigma_m, fix.sigma_m * self.sigma_scale)
         R = np.eye(2) * sigma * sigma / 2.0
         jump = False
+        accepted = False
         if state is not TrackState.LOST and fix.confidence >= cfg.accept_confidence:
-            result = self.filter.update(t_us, (fe, fn), R)
-            accepted = result.accepted
-            if not accepted:
+            d2 = self.filter.mahalanobis2(t_us, (fe, fn), R)
+            w = self.evidence.false_prob(prior, (fe, fn), R, fix.confidence, area0)
+            if d2 > cfg.gate_d2:
                 log.info("frame at t=%d us: fix %.0f m from the prior, Mahalanobis^2 %.1f > %.1f (confidence %.2f)",
-                         t_us, math.hypot(fe - prior.east_m, fn - prior.north_m), result.d2, cfg.gate_d2,
-                         fix.confidence)
-        else:
-            accepted = False
-        if not accepted and self.track.jumps_allowed and fix.confidence >= cfg.reacquire_confidence \
+                         t_us, math.hypot(fe - prior.east_m, fn - prior.north_m), d2, cfg.gate_d2, fix.confidence)
+            elif w > cfg.fuse_max_false_prob:
+                log.info("frame at t=%d us: fix %.0f m from the prior not fused: false-match chance %.2f > %.2f "
+                         "(confidence %.2f)", t_us, math.hypot(fe - prior.east_m, fn - prior.north_m), w,
+                         cfg.fuse_max_false_prob, fix.confidence)
+            else:
+                accepted = self.filter.update(t_us, (fe, fn), R).accepted
+        if not accepted and self.track.jumps_allowed and self._jump_worthy(prior, fe, fn, R, fix.confidence,
+                                                                            placements_m2, footprint) \
                 and self._confirmed(t_us, fe, fn, sigma):
             log.info("frame at t=%d us: re-acquired %.0f m from the prior at confidence %.2f (%s)", t_us,
                      math.hypot(fe - prior.east_m, fn - prior.north_m), fix.confidence, state)
-            self.filter.reset(t_us, fe, fn, R, vel_var=cfg.init_vel_sigma_mps ** 2)
-            self.integrity.on_jump(len(searched))
+            self.filter.reset(t_us, fe, fn, R, vel_var=self._unknown_vel_var())
             accepted = jump = True
+        outcome = "jump" if jump else "accepted" if accepted else "gated"
+        self.last_d2 = self.evidence.fix(t_us, prior, (fe, fn), R, fix.confidence, placements_m2, not gated_search,
+                                         outcome, searched, windows[0].side_m, footprint).d2
         if not accepted:
-            if gated_search:
-                self.integrity.on_miss(self._gate_share(prior, R, windows[0].side_m, footprint))
             return self._miss(t_us, "gated")
-        if not jump:
-            self.integrity.on_accept(self._gate_share(prior, R, windows[0].side_m, footprint))
         self._last_R = R
         self.track.on_fix(jump)
         self._candidate = None
         self.last_outcome = "jump" if jump else "accepted"
         self.last_confidence = fix.confidence
-        self._false_cov = np.zeros((2, 2)) if jump else self._false_match_cov(prior, R, windows[0].side_m, footprint)
+        self._false_cov = np.zeros((2, 2)) if jump else self.evidence.false_match_cov(prior, R)
         return self._estimate(self.filter.state, fix.confidence, telemetry, propagated=False)
+
+    def _jump_worthy(self, prior: FilterState, fe: float, fn: float, R: np.ndarray, confidence: float,
+                     placements_m2: list[float], footprint_m: float) -> bool:
+        """A re-acquisition needs ``reacquire_confidence``, or at least ``accept_confidence`` and a chance of being a
+        false match (as the best of this search, its position against the prior) of at most
+        ``reacquire_max_false_prob`` (0: never)."""
+        cfg = self.config
+        if confidence >= cfg.reacquire_confidence:
+            return True
+        if cfg.reacquire_max_false_prob <= 0 or confidence < cfg.accept_confidence or not placements_m2:
+            return False
+        w = self.evidence.false_prob(prior, (fe, fn), R, confidence, float(sum(placements_m2)), len(placements_m2),
+                                     footprint_m)
+        return w <= cfg.reacquire_max_false_prob
 
     def _confirmed(self, t_us: int, fe: float, fn: float, sigma_m: float) -> bool:
         """A jump needs two consecutive confident fixes that agree (the second within ``confirm_speed_mps`` x dt
@@ -261,57 +286,44 @@ class Estimator:
             self._candidate = None
         return ok
 
-    def _gate_share(self, prior: FilterState, R: np.ndarray, side_m: float, footprint_m: float) -> float:
-        return gate_share(prior.pos_cov + R, self.config.gate_d2, side_m, footprint_m)
-
-    def _false_match_cov(self, prior: FilterState, R: np.ndarray, side_m: float, footprint_m: float) -> np.ndarray:
-        """The false-match term of the reported covariance after a gated update (m^2).
-
-        A false match lands anywhere in the window (uniform over the ``(side - footprint)^2`` of view placements);
-        it passes the gate with probability ``q = min(1, gate area / placement area)``, the gate being the ellipse
-        ``v^T S^-1 v <= gate_d2`` of area ``pi gate_d2 sqrt(det S)``. With ``false_match_prob`` the share of false
-        matches among the localizer's fixes, the chance that a fix that passed the gate is false is
-        ``w = p q / (p q + (1 - p) (1 - exp(-gate_d2 / 2)))``, and such a fix, uniform inside the gate, is off the
-        prior by a covariance of ``gate_d2 / 4 S``: the term is ``w gate_d2 / 4 S``. It matters where the prior is
-        vague (after a gap the gate covers most of the window and cannot tell a false match from a true one) and
-        vanishes for a tight prior."""
-        p = self.config.false_match_prob
-        if p <= 0:
-            return np.zeros((2, 2))
-        g = self.config.gate_d2
-        S = prior.pos_cov + R
-        w = false_match_weight(p, gate_share(S, g, side_m, footprint_m), g)
-        return w * g / 4.0 * S
-
-    def _localize(self, view: UavView, w: SearchWindow, t_us: int) -> tuple[Fix, float, float] | None:
-        """Localize in one window (already placed on the map, :func:`navsvc.search.centre_on_map`); the fix in
-        local ENU metres, or ``None`` (``last_outcome`` "map_edge" when the window is not searched)."""
+    def _localize(self, view: UavView, w: SearchWindow,
+                  t_us: int) -> tuple[tuple[Fix, float, float] | None, float]:
+        """Localize in one window (already placed on the map, :func:`navsvc.search.centre_on_map`): the fix in
+        local ENU metres, or ``None``, and the window's view placements on valid map (m^2, 0 and ``last_outcome``
+        "map_edge" when the window is not searched)."""
         lat, lon = self.mosaic.frame.to_latlon(w.east_m, w.north_m)
         try:
             window = self.mosaic.crop(float(lat), float(lon), w.side_m, self.localizer.window_px(w.side_m))
         except MapError as exc:
             log.warning("frame at t=%d us: no map window: %s", t_us, exc)
             self.last_outcome = "map_edge"
-            return None
+            return None, 0.0
         why = refusal(window.valid_fraction, w.east_m, w.north_m, w.side_m, view.footprint_m, self.map_extent,
                       self.config.min_valid_fraction)
         if why is not None:
             log.info("frame at t=%d us: window not searched: %s", t_us, why)
             self.last_outcome = "map_edge"
-            return None
+            return None, 0.0
+        area = placement_area_m2(window, view.footprint_m)
         fix = self.localizer.localize(view, window)
         if fix is None:
-            return None
+            return None, area
         fix_lat, fix_lon = window.pixel_to_latlon(fix.row, fix.col)
         fe, fn = self.mosaic.frame.to_enu(fix_lat, fix_lon)
-        return fix, float(fe), float(fn)
+        return (fix, float(fe), float(fn)), area
 
     def _stop_extrapolating(self, t_us: int) -> None:
         """On losing the track, stop the constant-velocity extrapolation: keep the predicted position and its
-        covariance, and restart the velocity at 0 with ``init_vel_sigma_mps`` (a lost vehicle's velocity is not
+        covariance, and restart the velocity at 0 with :meth:`_unknown_vel_var` (a lost vehicle's velocity is not
         known, and flying the last velocity on carries the search off the map)."""
         p = self.filter.predict(t_us)
-        self.filter.reset(p.t_us, p.east_m, p.north_m, p.pos_cov, vel_var=self.config.init_vel_sigma_mps ** 2)
+        self.filter.reset(p.t_us, p.east_m, p.north_m, p.pos_cov, vel_var=self._unknown_vel_var())
+
+    def _unknown_vel_var(self) -> float:
+        """The velocity variance (m^2/s^2 per axis) of a track restarted without one (a jump, a lost track): the
+        motion model's stationary ``accel_psd x vel_tau_s / 2``, at least ``init_vel_sigma_mps^2``."""
+        c = self.config
+        return max(c.init_vel_sigma_mps ** 2, c.accel_psd * c.vel_tau_s / 2.0 if math.isfinite(c.vel_tau_s) else 0.0)
 
     def _miss(self, t_us: int, outcome: str) -> None:
         before = self.track.state

@@ -4,8 +4,15 @@ State ``x = [east_m, north_m, vel_east_mps, vel_north_mps]`` (metres and m/s in 
 :class:`maps.Mosaic` ``frame.to_enu`` uses); covariance ``P`` (4 x 4, m^2, m^2/s, m^2/s^2). Time is the autopilot's
 clock in microseconds.
 
-Process model: white acceleration noise of spectral density ``accel_psd`` (m^2/s^3) on each axis, i.e. per axis over
-``dt`` seconds ``Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]``. Measurement: a position fix ``z = [east_m, north_m]`` with
+Process model, per axis: the velocity is an Ornstein-Uhlenbeck process, ``dv = -v / tau dt + dW`` with white noise of
+spectral density ``accel_psd`` (``q``, m^2/s^3) and decorrelation time ``vel_tau_s`` (``tau``): over ``dt`` seconds,
+with ``phi = exp(-dt / tau)``, the velocity decays to ``phi v``, the position moves ``tau (1 - phi) v``, and the
+process noise is ``Q_vv = q tau / 2 (1 - phi^2)``, ``Q_pv = q tau^2 / 2 (1 - phi)^2``, ``Q_pp = q tau^3 / 2
+(2 dt / tau - 3 + 4 phi - phi^2)``. For ``dt << tau`` this is the constant-velocity model (``Q = q [[dt^3/3, dt^2/2],
+[dt^2/2, dt]]``, what ``vel_tau_s = inf`` gives exactly); across a gap much longer than ``tau`` the velocity is
+forgotten instead of flown on: the prediction moves at most ``tau |v|``, the velocity's variance tends to
+``q tau / 2`` and the position's grows linearly, ``q tau^2 dt``, not as ``dt^3``.
+Measurement: a position fix ``z = [east_m, north_m]`` with
 its 2 x 2 covariance ``R`` (m^2). A fix is gated on its squared Mahalanobis distance ``d2 = v^T S^-1 v`` with the
 innovation ``v = z - H x`` and ``S = H P H^T + R``; under the model ``d2`` is chi-square with 2 degrees of freedom
 (``CHI2_2DOF_999`` is its 99.9 % point).
@@ -72,33 +79,58 @@ class GateResult:
     d2: float
 
 
-def cv_process_noise(dt_s: float, accel_psd: float) -> np.ndarray:
-    """The 4 x 4 process noise of the constant-velocity model over ``dt_s`` seconds (``accel_psd`` in m^2/s^3)."""
-    q = accel_psd
-    a, b, c = q * dt_s ** 3 / 3.0, q * dt_s ** 2 / 2.0, q * dt_s
+#: below this ``dt / tau`` the constant-velocity formulas are used (the OU ones lose precision to cancellation)
+_CV_LIMIT = 1e-4
+
+
+def cv_process_noise(dt_s: float, accel_psd: float, vel_tau_s: float = math.inf) -> np.ndarray:
+    """The 4 x 4 process noise over ``dt_s`` seconds (``accel_psd`` in m^2/s^3, velocity decorrelation time
+    ``vel_tau_s``; ``inf``: the constant-velocity model)."""
+    q, tau = accel_psd, vel_tau_s
+    x = dt_s / tau if math.isfinite(tau) else 0.0
+    if x < _CV_LIMIT:
+        a, b, c = q * dt_s ** 3 / 3.0, q * dt_s ** 2 / 2.0, q * dt_s
+    else:
+        phi = math.exp(-x)
+        a = q * tau ** 3 / 2.0 * (2.0 * x - 3.0 + 4.0 * phi - phi * phi)
+        b = q * tau ** 2 / 2.0 * (1.0 - phi) ** 2
+        c = q * tau / 2.0 * (1.0 - phi * phi)
     return np.array([[a, 0, b, 0], [0, a, 0, b], [b, 0, c, 0], [0, b, 0, c]], dtype=np.float64)
 
 
-def transition(dt_s: float) -> np.ndarray:
-    """The 4 x 4 constant-velocity transition over ``dt_s`` seconds."""
-    return np.array([[1, 0, dt_s, 0], [0, 1, 0, dt_s], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=np.float64)
+def transition(dt_s: float, vel_tau_s: float = math.inf) -> np.ndarray:
+    """The 4 x 4 transition over ``dt_s`` seconds: position += ``tau (1 - phi)`` x velocity, velocity x ``phi``
+    (``phi = exp(-dt / tau)``; ``vel_tau_s = inf``: constant velocity)."""
+    x = dt_s / vel_tau_s if math.isfinite(vel_tau_s) else 0.0
+    if x < _CV_LIMIT:
+        k, phi = dt_s, 1.0
+    else:
+        phi = math.exp(-x)
+        k = vel_tau_s * (1.0 - phi)
+    return np.array([[1, 0, k, 0], [0, 1, 0, k], [0, 0, phi, 0], [0, 0, 0, phi]], dtype=np.float64)
 
 
 class ConstantVelocityFilter:
-    """Constant-velocity Kalman filter; see the module docstring for frames and units.
+    """Constant-velocity Kalman filter (the velocity decorrelating over ``vel_tau_s``); see the module docstring for
+    frames and units.
 
     ``accel_psd``: acceleration spectral density, m^2/s^3; ``gate_d2``: squared Mahalanobis distance above which a
-    fix is rejected; ``max_speed_mps``: the velocity estimate is clipped to this speed after every update.
+    fix is rejected; ``max_speed_mps``: the velocity estimate is clipped to this speed after every update;
+    ``vel_tau_s``: the velocity's decorrelation time, s (``inf``: constant velocity however long the gap).
     """
 
-    def __init__(self, accel_psd: float = 2.0, gate_d2: float = CHI2_2DOF_999, max_speed_mps: float = 25.0):
+    def __init__(self, accel_psd: float = 2.0, gate_d2: float = CHI2_2DOF_999, max_speed_mps: float = 25.0,
+                 vel_tau_s: float = math.inf):
         if not (math.isfinite(accel_psd) and accel_psd > 0):
             raise ConfigError(f"accel_psd must be a positive number of m^2/s^3, got {accel_psd!r}")
+        if not (vel_tau_s > 0) or math.isnan(vel_tau_s):
+            raise ConfigError(f"vel_tau_s must be > 0 s (inf: constant velocity), got {vel_tau_s!r}")
         if not (math.isfinite(gate_d2) and gate_d2 > 0):
             raise ConfigError(f"gate_d2 must be positive, got {gate_d2!r}")
         self.accel_psd = float(accel_psd)
         self.gate_d2 = float(gate_d2)
         self.max_speed_mps = float(max_speed_mps)
+        self.vel_tau_s = float(vel_tau_s)
         self._state: FilterState | None = None
 
     @property
@@ -135,8 +167,8 @@ class ConstantVelocityFilter:
         dt = max(0.0, (int(t_us) - s.t_us) / 1e6)
         if dt == 0.0:
             return FilterState(int(max(t_us, s.t_us)), s.x.copy(), s.P.copy())
-        F = transition(dt)
-        return FilterState(int(t_us), F @ s.x, F @ s.P @ F.T + cv_process_noise(dt, self.accel_psd))
+        F = transition(dt, self.vel_tau_s)
+        return FilterState(int(t_us), F @ s.x, F @ s.P @ F.T + cv_process_noise(dt, self.accel_psd, self.vel_tau_s))
 
     def mahalanobis2(self, t_us: int, z_en: tuple[float, float], R: np.ndarray) -> float:
         """Squared Mahalanobis distance of a fix ``z_en`` (east_m, north_m) with covariance ``R`` at ``t_us``."""

@@ -29,9 +29,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
-from maps import MapError, Mosaic
+from maps import MapError, Mosaic, Window
 
 #: a window is at least this many times as wide as the view (room for the view to slide)
 MIN_SIDE_PER_VIEW = 1.25
@@ -39,6 +40,8 @@ MIN_SIDE_PER_VIEW = 1.25
 EXTENT_GRID_PX = 512
 #: a map wider than this (m) is not scanned for its valid extent: its raster box is used (windows are far smaller)
 EXTENT_SCAN_MAX_M = 3000.0
+#: pixels a side of the coarse valid mask that measures a window's view placements
+PLACEMENT_GRID_PX = 128
 
 
 @dataclass(frozen=True)
@@ -191,6 +194,41 @@ def refusal(valid_fraction: float, east_m: float, north_m: float, side_m: float,
         return (f"only {100 * valid_m2 / inside_m2:.0f} % of the window's part on the map is valid "
                 f"(min_valid_fraction {min_valid_fraction:g})")
     return None
+
+
+def placement_area_m2(window: Window, footprint_m: float, grid_px: int = PLACEMENT_GRID_PX) -> float:
+    """The ground area (m^2) of the view centres at which a square view of ``footprint_m`` lies wholly on valid
+    pixels of ``window`` (where a match can be placed): ``(side - footprint)^2`` for a window wholly on the map, less
+    where it is partly off the map or over a hole (the valid mask eroded by the view, on a ``grid_px`` grid)."""
+    side_m = window.size_px * window.m_per_px
+    reach_m = max(0.0, side_m - footprint_m)
+    valid = window.valid
+    if bool(valid.all()):
+        return reach_m * reach_m
+    n = max(8, min(int(grid_px), valid.shape[0]))
+    coarse = cv2.resize(valid.astype(np.uint8), (n, n), interpolation=cv2.INTER_NEAREST)
+    cell_m = side_m / n
+    k = int(math.ceil(footprint_m / cell_m))
+    if k >= n:
+        return 0.0
+    inner = cv2.erode(coarse, np.ones((k, k), np.uint8), anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                      borderValue=0)[: n - k + 1, : n - k + 1]
+    return float(inner.mean()) * reach_m * reach_m
+
+
+def extent_coverage(extent: MapExtent, centres_enu_m: list[tuple[float, float]], side_m: float,
+                    grid: int = 12) -> float:
+    """The share of the map's valid box (``grid`` x ``grid`` sample points) inside at least one of the squares of
+    ``side_m`` centred on ``centres_enu_m`` (local ENU metres)."""
+    if not centres_enu_m or extent.width_m <= 0 or extent.height_m <= 0:
+        return 0.0
+    f = (np.arange(grid) + 0.5) / grid
+    pe, pn = np.meshgrid(extent.east0_m + f * extent.width_m, extent.north0_m + f * extent.height_m)
+    inside = np.zeros(pe.shape, bool)
+    half = side_m / 2.0
+    for e, n in centres_enu_m:
+        inside |= (np.abs(pe - e) <= half) & (np.abs(pn - n) <= half)
+    return float(inside.mean())
 
 
 def start_position_problem(mosaic: Mosaic, extent: MapExtent, lat_deg: float, lon_deg: float) -> str | None:

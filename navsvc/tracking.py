@@ -1,6 +1,11 @@
 """The track's health: states INIT -> TRACKING -> DEGRADED -> LOST, and where to search in each.
 
-- ``INIT``: initialised (last GNSS fix or a configured lat/lon) but no vision fix accepted yet.
+- ``INIT``: initialised (last GNSS fix or a configured lat/lon) and fewer than ``init_fixes`` vision fixes accepted
+  since; fixes must pass the gate of the initial position's prior (a fix far from a known position contradicts it,
+  no jump), and ``degrade_after`` misses make it DEGRADED. The track becomes TRACKING (and sends) once
+  ``init_fixes`` consecutive fixes were accepted (a miss starts the count again; a DEGRADED track not yet confirmed
+  stays DEGRADED on a fix) or on a jump: with 2, a false match that lands inside the initial position's prior by
+  chance (a wrong map) must be seconded by the next frame, not by a fix through the wide gate after misses.
 - ``TRACKING``: the last fix was accepted; fixes must pass the filter's innovation gate (no jumps allowed).
 - ``DEGRADED``: ``degrade_after`` consecutive frames without an accepted fix; the filter's prior covariance keeps
   growing, so the search window widens; a clearly unique fix (``reacquire_confidence``) outside the gate may move
@@ -41,7 +46,9 @@ class SearchWindow:
 class TrackMonitor:
     """Counts consecutive misses and jumps, and says the state. Not thread-safe (the estimator's frame loop)."""
 
-    def __init__(self, degrade_after: int = 2, lost_after: int = 5, lost_sigma_m: float = 150.0):
+    def __init__(self, degrade_after: int = 2, lost_after: int = 5, lost_sigma_m: float = 150.0,
+                 init_fixes: int = 1):
+        self.init_fixes = max(1, int(init_fixes))
         self.degrade_after = int(degrade_after)
         self.lost_after = int(lost_after)
         self.lost_sigma_m = float(lost_sigma_m)
@@ -49,13 +56,19 @@ class TrackMonitor:
         self.misses = 0
         self.reset_counter = 0
         self.fixes_since_reset = 0
+        #: a new track is confirmed by ``init_fixes`` consecutive fixes (a miss in between starts the count again),
+        #: or by a jump (which the integrity monitor prices)
+        self.confirmed = self.init_fixes <= 1
+        self._run = 0
 
     def restart(self) -> None:
-        """A new initial position (GNSS or configured): back to INIT; counts as a reset."""
+        """A new initial position (GNSS or configured): back to INIT, unconfirmed; counts as a reset."""
         self.state = TrackState.INIT
         self.misses = 0
         self.fixes_since_reset = 0
         self.reset_counter += 1
+        self.confirmed = self.init_fixes <= 1
+        self._run = 0
 
     def on_prior(self, prior_sigma_m: float) -> TrackState:
         """Before searching a frame: a prior this uncertain means the track is lost."""
@@ -71,22 +84,27 @@ class TrackMonitor:
             self.fixes_since_reset = 1
         else:
             self.fixes_since_reset += 1
-        self.state = TrackState.TRACKING
+        self._run += 1
+        if jump or self._run >= self.init_fixes:
+            self.confirmed = True
+        if self.confirmed:
+            self.state = TrackState.TRACKING
         return self.state
 
     def on_miss(self) -> TrackState:
         """A frame was searched without an accepted fix."""
         self.misses += 1
+        self._run = 0
         if self.misses >= self.lost_after:
             self.state = TrackState.LOST
-        elif self.misses >= self.degrade_after and self.state is TrackState.TRACKING:
+        elif self.misses >= self.degrade_after and self.state in (TrackState.TRACKING, TrackState.INIT):
             self.state = TrackState.DEGRADED
         return self.state
 
     @property
     def jumps_allowed(self) -> bool:
-        """Whether a confident fix outside the innovation gate may restart the track."""
-        return self.state is not TrackState.TRACKING
+        """Whether a confident fix outside the innovation gate may restart the track (DEGRADED or LOST)."""
+        return self.state in (TrackState.DEGRADED, TrackState.LOST)
 
 
 def clamp_side(side_m: float, lo_m: float, hi_m: float) -> float:

@@ -11,7 +11,9 @@ folder, or a temporary one), ``tlog`` (a ``.tlog`` / ``.bin`` log with ``--frame
 ``--output`` choose the emulated flight stack and the message the daemon sends (``--param NAME=VALUE`` sets an
 autopilot parameter), ``--realtime`` paces frames by their timestamps, ``--closed-loop`` adds the navigation
 drift comparison (:mod:`sim.closed_loop`), and ``--compare ncc,sift`` replays the same sequence with each localizer,
-prints one table and writes one report per localizer into ``--report``/<localizer>/. Plots
+prints one table and writes one report per localizer into ``--report``/<localizer>/; ``--suite DIR`` replays every
+flight under DIR (:mod:`sim.suite`), and with ``--wrong-maps MAPS`` over its wrong maps instead
+(:mod:`sim.wrong_map_suite`), both with the ``--set`` overrides. Plots
 (:mod:`sim.plots`) are written beside every report.json unless ``--no-plots``.
 """
 
@@ -80,6 +82,9 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
                         "--set estimator.search_side_m=150")
     p.add_argument("--suite", action="append", metavar="DIR", help="replay every sequence found under DIR "
                    "(repeatable) with --localizer or --compare; one table, --report/suite.json (sim/suite.py)")
+    p.add_argument("--wrong-maps", action="append", metavar="MAPS", help="with --suite: replay each folder-csv "
+                   "flight over every other map (the .tif under MAPS, repeatable, and the other flights' maps) on "
+                   "its grid, its map shifted and mirrored; --report/wrong_maps.json (sim/wrong_map_suite.py)")
     s = p.add_argument_group("synthetic flight")
     s.add_argument("--synthetic", action="store_true", help="fly a synthetic lawn-mower over --map's valid area")
     s.add_argument("--alt-m", type=float, default=100.0, help="synthetic: height above ground, m (default 100)")
@@ -178,11 +183,13 @@ def _replay(args: argparse.Namespace) -> int:
         raise SimConfigError(f"--compare: unknown localizer(s) {unknown or args.compare!r}; available: "
                              f"{', '.join(available_localizers())}")
     params = _params(args.param)
+    config = load_config(None, overrides=args.set) if args.set else None
+    if args.wrong_maps and not args.suite:
+        raise SimConfigError("--wrong-maps replays the flights of --suite DIR: give --suite")
     if args.suite:
         from .suite import suite_command
-        print(suite_command(args, localizers, params))
+        print(suite_command(args, localizers, params, config))
         return 0
-    config = load_config(None, overrides=args.set) if args.set else None
     loop = ClosedLoopConfig(bias_mps=args.drift_bias_mps, random_walk_mps_per_sqrt_s=args.drift_walk,
                             seed=args.seed, corridor_m=args.corridor_m) if args.closed_loop else None
     with tempfile.TemporaryDirectory(prefix="navsvc-replay-") as tmp:

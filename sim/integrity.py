@@ -46,6 +46,7 @@ from .replay import replay
 from .scoring import ReplayReport
 from .sequence import FolderCsvSequence
 from .synthetic import CameraSpec, ImageEffects, SyntheticFlight, SyntheticSequence, YawSpec
+from .wrong_maps import write_other_on_grid
 
 SENECA = Path(__file__).resolve().parents[1] / "data" / "seneca"
 SENECA_MAP = "ortho_0p30m.tif"
@@ -128,24 +129,9 @@ def write_rotated_map(src: Path, dst: Path) -> Path:
 
 
 def write_other_site_map(site: Path, template: Path, dst: Path) -> Path:
-    """A map of another site on ``template``'s georeference: ``site``'s image (any CRS, at least 3 bands) resized
-    onto ``template``'s pixel grid (OpenCV area/linear resampling; the aspect may stretch) and written with
-    ``template``'s transform and CRS: the right place's georeference, another place's content."""
-    import cv2
-
-    with rasterio.open(template) as ds:
-        profile = ds.profile.copy()
-        h, w = ds.height, ds.width
-    with rasterio.open(site) as ds:
-        if ds.count < 3:
-            raise SimConfigError(f"{site}: need an RGB map, got {ds.count} band(s)")
-        rgb = np.moveaxis(ds.read((1, 2, 3)), 0, -1)
-    interp = cv2.INTER_AREA if rgb.shape[0] > h else cv2.INTER_LINEAR
-    data = np.moveaxis(cv2.resize(rgb, (w, h), interpolation=interp), -1, 0)
-    profile.update(compress="deflate", photometric="rgb", count=3, dtype="uint8")
-    with rasterio.open(dst, "w", **profile) as out:
-        out.write(np.ascontiguousarray(data))
-    return dst
+    """A map of another site on ``template``'s georeference (:func:`sim.wrong_maps.write_other_on_grid`): the right
+    place's georeference, another place's content."""
+    return write_other_on_grid(site, template, dst)
 
 
 def featureless_flight(map_path: Path, n_frames: int | None = None) -> SyntheticFlight:

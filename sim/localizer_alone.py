@@ -35,7 +35,7 @@ from pyproj import Geod
 
 from maps import MapError, Mosaic
 from navsvc.camera import CameraModel, read_image
-from navsvc.config import NavConfig
+from navsvc.config import EstimatorConfig, NavConfig
 from navsvc.errors import FrameError
 from navsvc.estimator import Estimator
 from navsvc.localizers import create_localizer
@@ -69,7 +69,8 @@ class AloneConfig:
 @dataclass(frozen=True)
 class AloneFrame:
     """One frame: the bearing of the window centre from the truth (degrees clockwise from north), the window side
-    (m) and map share, and the fix's error (m) and confidence (``None`` each without a fix)."""
+    (m) and map share, and the fix's error (m), confidence and the localizer's 1-sigma (m) (``None`` each without a
+    fix)."""
 
     index: int
     bearing_deg: float
@@ -77,6 +78,7 @@ class AloneFrame:
     valid_fraction: float | None
     error_m: float | None
     confidence: float | None
+    sigma_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -131,7 +133,21 @@ def _frame(est: Estimator, item: SequenceItem, bearing_deg: float, alone: AloneC
         return dataclasses.replace(miss, window_side_m=side_m, valid_fraction=window.valid_fraction)
     fix_lat, fix_lon = window.pixel_to_latlon(fix.row, fix.col)
     error_m = geodesic_error_m(float(fix_lat), float(fix_lon), item.truth_lat_deg, item.truth_lon_deg)
-    return AloneFrame(item.index, bearing_deg, side_m, window.valid_fraction, error_m, float(fix.confidence))
+    return AloneFrame(item.index, bearing_deg, side_m, window.valid_fraction, error_m, float(fix.confidence),
+                      float(fix.sigma_m))
+
+
+def estimator_setup(sequence: Sequence, localizer: str, config: NavConfig | None,
+                    hfov_deg: float | None) -> tuple[NavConfig, float, EstimatorConfig, dict]:
+    """The config, the camera's field of view (``hfov_deg``, else the sequence's), the estimator config with it and
+    the localizer's options (``[localizer.options]`` when ``config`` names this localizer) for a run outside the
+    daemon; :class:`SequenceError` without a field of view."""
+    hfov = hfov_deg if hfov_deg is not None else sequence.hfov_deg
+    if hfov is None:
+        raise SequenceError(f"{sequence.name}: camera field of view unknown: give --hfov-deg or a camera.json")
+    base = config or NavConfig()
+    options = dict(base.localizer.options) if base.localizer.name == localizer else {}
+    return base, float(hfov), dataclasses.replace(base.estimator, hfov_deg=float(hfov)), options
 
 
 def localizer_alone(sequence: Sequence, map_path: str | Path, localizer: str = "ncc",
@@ -140,12 +156,7 @@ def localizer_alone(sequence: Sequence, map_path: str | Path, localizer: str = "
     """Localize every frame of ``sequence`` on its own (see the module docstring) and count those within
     ``alone.within_m``."""
     alone = alone or AloneConfig()
-    hfov = hfov_deg if hfov_deg is not None else sequence.hfov_deg
-    if hfov is None:
-        raise SequenceError(f"{sequence.name}: camera field of view unknown: give --hfov-deg or a camera.json")
-    base = config or NavConfig()
-    est_cfg = dataclasses.replace(base.estimator, hfov_deg=float(hfov))
-    options = dict(base.localizer.options) if base.localizer.name == localizer else {}
+    base, hfov, est_cfg, options = estimator_setup(sequence, localizer, config, hfov_deg)
     items = list(sequence)
     rng = np.random.default_rng(alone.seed)
     bearings = rng.uniform(0.0, 360.0, size=len(items))

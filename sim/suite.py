@@ -329,15 +329,24 @@ def write_suite_json(result: SuiteResult, folder: str | Path) -> Path:
     return path
 
 
-def suite_command(args: argparse.Namespace, localizers: list[str], params: dict[str, float]) -> str:
-    """``navsvc replay --suite DIR...``: runs the suite and returns the text the CLI prints."""
+def suite_command(args: argparse.Namespace, localizers: list[str], params: dict[str, float],
+                  config: NavConfig | None = None) -> str:
+    """``navsvc replay --suite DIR...`` (with ``--wrong-maps MAPS``: the wrong-map replays,
+    :mod:`sim.wrong_map_suite`): runs it with ``config`` (the ``--set`` overrides) and returns the text the CLI
+    prints."""
     for given, option in ((args.sequence, "SEQUENCE"), (args.map, "--map"), (args.synthetic, "--synthetic"),
                           (args.closed_loop, "--closed-loop"), (args.hfov_deg, "--hfov-deg")):
         if given:
             raise SimConfigError(f"--suite finds each flight's sequence, map and camera itself: {option} does not "
                                  f"apply (got {given!r})")
-    result = run_suite(args.suite, localizers, args.report, plots=not args.no_plots, autopilot=args.autopilot,
-                       autopilot_params=params, output=args.output, realtime=args.realtime)
+    options = dict(autopilot=args.autopilot, autopilot_params=params, output=args.output, realtime=args.realtime)
+    if getattr(args, "wrong_maps", None):
+        from .wrong_map_suite import run_wrong_maps, wrong_map_table, write_wrong_map_json
+
+        rows, wall_s = run_wrong_maps(args.suite, args.wrong_maps, localizers, config=config, **options)
+        text = wrong_map_table(rows) + f"\nwall time: {wall_s:.1f} s"
+        return text + (f"\nwrong maps: {write_wrong_map_json(rows, wall_s, args.report)}" if args.report else "")
+    result = run_suite(args.suite, localizers, args.report, config=config, plots=not args.no_plots, **options)
     text = suite_table(result) + f"\nwall time: {result.wall_s:.1f} s"
     if args.report:
         text += f"\nsuite: {write_suite_json(result, args.report)}"

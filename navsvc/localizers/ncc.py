@@ -69,15 +69,16 @@ class NccLocalizer(Localizer):
     """Correlation of the scale-normalised view over the window.
 
     ``window_m_per_px``: working resolution; ``exclusion_frac``: side-lobe exclusion radius as a fraction of the
-    template side; ``min_confidence``: below it no fix is returned; ``sigma_px``: 1-sigma error of a fully
-    confident peak, in working pixels (the sigma grows as confidence falls; calibrated in Step 5);
+    template side; ``min_confidence``: below it no fix is returned; ``sigma_px``: 1-sigma error (DRMS) of a fully
+    confident peak, in working pixels, the sigma growing as ``1 / confidence`` (2.0: the DRMS of true matches on
+    the Seneca flight, ``python -m sim.calibration``; 0.84 of it on the held-out Caliterra and Garfield);
     ``min_texture_std``: grey-level standard deviation (0..255, at the working resolution) below which a view gives no
     fix and a map placement is not searched (flat terrain, a uniform map area: correlation there only matches noise);
     ``threads``: worker threads for the rotations (1: in the caller's thread).
     """
 
     def __init__(self, window_m_per_px: float = 0.75, exclusion_frac: float = 0.5, min_confidence: float = 0.05,
-                 sigma_px: float = 3.0, rotations_deg: tuple[float, ...] = (-10.0, -5.0, 0.0, 5.0, 10.0),
+                 sigma_px: float = 2.0, rotations_deg: tuple[float, ...] = (-10.0, -5.0, 0.0, 5.0, 10.0),
                  min_texture_std: float = 2.0, threads: int = 2):
         if not (math.isfinite(min_texture_std) and min_texture_std >= 0):
             raise ConfigError(f"ncc min_texture_std must be >= 0 grey levels, got {min_texture_std!r}")

@@ -87,3 +87,26 @@ def test_bad_inputs_give_specific_errors(tmp_path, textured_map):
             mosaic.crop(lat, lon, side_m=-1, out_px=64)
         with pytest.raises(WindowError, match="size"):
             mosaic.crop(lat, lon, side_m=50, out_px=1)
+
+
+def test_a_map_with_unmarked_black_corners_warns_and_a_masked_one_does_not(tmp_path, caplog):
+    import logging
+
+    from maps import Mosaic
+    from tests.conftest import ORIGIN_E, ORIGIN_N, UTM17_EPSG, texture, write_geotiff
+
+    image = texture(200, 200, seed=5)
+    image[:, :60] = 0  # the left 30 %: what a reprojection leaves where there is no source
+    bare = write_geotiff(tmp_path / "bare.tif", image, ORIGIN_E, ORIGIN_N, 0.5, UTM17_EPSG)
+    mask = np.ones((200, 200), np.uint8)
+    mask[:, :60] = 0
+    masked = write_geotiff(tmp_path / "masked.tif", image, ORIGIN_E, ORIGIN_N, 0.5, UTM17_EPSG, mask=mask)
+    with caplog.at_level(logging.WARNING, logger="maps.mosaic"):
+        Mosaic(bare).close()
+    assert "no nodata value and no mask, but 30 % of the map is pure black" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="maps.mosaic"):
+        Mosaic(masked).close()
+        Mosaic(write_geotiff(tmp_path / "plain.tif", texture(200, 200, seed=5), ORIGIN_E, ORIGIN_N, 0.5,
+                             UTM17_EPSG)).close()
+    assert "pure black" not in caplog.text

@@ -140,7 +140,9 @@ class UdpDaemonRig:
         self.ap = UdpAutopilot()
         self.mosaic = Mosaic(map_path)
         base = NavConfig()
-        est = dict(hfov_deg=90.0, telemetry_wait_s=0.2)
+        # init_fixes 1: one frame over the rig's own map makes a good fix (the confirmation of a new track is
+        # tested in test_tracking.py and test_integrity_cases.py)
+        est = dict(hfov_deg=90.0, telemetry_wait_s=0.2, init_fixes=1)
         est.update(estimator)
         self.config = dataclasses.replace(
             base, estimator=dataclasses.replace(base.estimator, **est),

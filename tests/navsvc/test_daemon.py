@@ -25,7 +25,7 @@ def test_daemon_localizes_and_survives_a_bad_frame(textured_map):
     with Mosaic(textured_map) as mosaic, ap, link:
         loc = create_localizer("ncc", window_m_per_px=0.5)
         base = NavConfig()
-        cfg = dataclasses.replace(base, estimator=dataclasses.replace(base.estimator, hfov_deg=90.0))
+        cfg = dataclasses.replace(base, estimator=dataclasses.replace(base.estimator, hfov_deg=90.0, init_fixes=1))
         daemon = NavDaemon(cfg, mosaic, loc, link, feed)
         worker = threading.Thread(target=daemon.run)
         worker.start()

@@ -34,7 +34,7 @@ class Rig:
         self.ap.add_listener(lambda m: self.received.append(m))
         self.mosaic = Mosaic(map_path)
         base = NavConfig()
-        cfg = dataclasses.replace(base, estimator=dataclasses.replace(base.estimator, hfov_deg=90.0, **estimator),
+        cfg = dataclasses.replace(base, estimator=dataclasses.replace(base.estimator, **{"hfov_deg": 90.0, "init_fixes": 1, **estimator}),
                                   outputs=dataclasses.replace(base.outputs, enabled=list(outputs), propagate_hz=0))
         self.ap.start(), self.link.start()
         self.daemon = NavDaemon(cfg, self.mosaic, create_localizer("ncc", window_m_per_px=0.5), self.link, source,

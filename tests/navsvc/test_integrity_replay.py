@@ -95,15 +95,21 @@ def test_the_false_match_term_grows_with_the_prior_and_vanishes_for_a_tight_one(
     from navsvc.filter import FilterState
     from navsvc.localizers import create_localizer
 
+    from navsvc.integrity import FixEvidence
+
+    placement_m2 = 300.0 ** 2  # a 400 m window, 100 m footprint
     with Mosaic(textured_map) as mosaic:
-        est = Estimator(mosaic, create_localizer("ncc"), EstimatorConfig())
         R = np.eye(2) * 8.0 ** 2 / 2.0
 
-        def term_m(prior_sigma_m: float) -> float:
+        def term_m(prior_sigma_m: float, config: EstimatorConfig = EstimatorConfig()) -> float:
+            est = Estimator(mosaic, create_localizer("ncc"), config)
             P = np.zeros((4, 4))
             P[:2, :2] = np.eye(2) * prior_sigma_m ** 2
-            return float(np.sqrt(np.trace(est._false_match_cov(FilterState(0, np.zeros(4), P), R, 400.0, 100.0))))
+            prior = FilterState(0, np.zeros(4), P)
+            # an accepted fix of middling confidence 10 m east of the prior
+            est.integrity.on_accept(FixEvidence(0.35, (10.0, 0.0), prior.pos_cov + R, placement_m2))
+            return float(np.sqrt(np.trace(est.evidence.false_match_cov(prior, R))))
 
         assert term_m(5.0) < 1.0 < term_m(60.0) < term_m(140.0)
-        off = Estimator(mosaic, create_localizer("ncc"), dataclasses.replace(EstimatorConfig(), false_match_prob=0.0))
-        assert not off._false_match_cov(FilterState(0, np.zeros(4), np.eye(4) * 1e4), R, 400.0, 100.0).any()
+        off = dataclasses.replace(EstimatorConfig(), false_match_prob=0.0, false_match_prob_after_miss=0.0)
+        assert term_m(140.0, off) == 0.0

@@ -55,6 +55,11 @@ def test_autopilot_mavproxy_navsvc(textured_map, peer_rig, mavproxy):
     proxy = mavproxy(rig.ap.port, rig.daemon_addr[1])
     assert rig.ap.wait_peer(30.0), "MAVProxy never reached the autopilot"
     mavproxy_master_addr = rig.ap.peer
+    ours = lambda: [m for m in rig.ap.of("HEARTBEAT") if m.get_srcComponent() == 191]  # noqa: E731
+    # locked on the autopilot, before any frame, navsvc is STANDBY (its HEARTBEAT comes back through MAVProxy)
+    rig.ap.heartbeat()
+    assert wait_for(lambda: rig.link.autopilot_sysid is not None, 5.0)
+    assert wait_for(lambda: any(m.system_status == mav.MAV_STATE_STANDBY for m in ours()), 5.0)
     first = rig.start_tracking(1_000_000)  # HEARTBEAT, telemetry and a frame: the GPS_INPUT comes back via MAVProxy
     assert first.fix_type == 3 and proxy.poll() is None
     assert rig.link.gate.locked and rig.link.transport.peer != mavproxy_master_addr  # MAVProxy's --out socket
@@ -83,7 +88,6 @@ def test_autopilot_mavproxy_navsvc(textured_map, peer_rig, mavproxy):
     assert wait_for(lambda: any(p.seq == 5 and p.target_system == 255 for p in rig.ap.of("PING")), 5.0)
     assert wait_for(lambda: len(rig.ap.of("PARAM_VALUE")) == 1, 5.0)
     assert rig.ap.of("PARAM_VALUE")[0].param_value == 1.0
-    ours = lambda: [m for m in rig.ap.of("HEARTBEAT") if m.get_srcComponent() == 191]  # noqa: E731
     assert wait_for(lambda: any(m.system_status == mav.MAV_STATE_ACTIVE for m in ours()), 3.0)  # TRACKING
     assert ours()[0].system_status == mav.MAV_STATE_STANDBY and ours()[0].type == mav.MAV_TYPE_ONBOARD_CONTROLLER
     assert rig.daemon.stats.errors == 0 and proxy.poll() is None

@@ -74,6 +74,7 @@ require_signing = true
 window_m_per_px = 0.5
 [estimator]
 telemetry_wait_s = 0.2
+init_fixes = 1
 [outputs]
 enabled = ["gps_input"]
 """)

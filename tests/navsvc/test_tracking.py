@@ -33,6 +33,21 @@ def test_lost_after_n_failed_frames():
     assert m.state is TrackState.TRACKING and m.reset_counter == 1 and m.misses == 0
 
 
+def test_a_new_track_needs_init_fixes_before_it_is_tracking():
+    m = TrackMonitor(degrade_after=2, lost_after=4, init_fixes=2)
+    assert m.on_fix(jump=False) is TrackState.INIT  # fused, not yet trusted alone
+    assert m.on_fix(jump=False) is TrackState.TRACKING
+    m.restart()
+    assert m.on_fix(jump=False) is TrackState.INIT
+    assert [m.on_miss() for _ in range(2)] == [TrackState.INIT, TrackState.DEGRADED]
+    # after misses, one fix through the now wide gate does not confirm the new track: two in a row do
+    assert m.on_fix(jump=False) is TrackState.DEGRADED and m.on_fix(jump=False) is TrackState.TRACKING
+    m.restart()
+    m.on_fix(jump=False)
+    m.on_miss()
+    assert m.on_fix(jump=True) is TrackState.TRACKING  # a re-acquisition is judged by the integrity monitor instead
+
+
 def test_lost_when_the_prior_is_too_uncertain():
     m = TrackMonitor(lost_sigma_m=100.0)
     m.on_fix(False)
@@ -93,7 +108,7 @@ def test_estimator_gates_an_outlier_100_m_away_while_tracking(textured_map):
 def test_estimator_goes_lost_after_n_failures(textured_map):
     loc = _Scripted()
     cfg = EstimatorConfig(hfov_deg=60.0, search_side_m=150.0, max_search_side_m=190.0, min_valid_fraction=0.0,
-                          degrade_after=2, lost_after=3, max_search_windows=1)
+                          degrade_after=2, lost_after=3, max_search_windows=1, init_fixes=1)
     img = np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8)
     with Mosaic(textured_map) as mosaic:
         est = Estimator(mosaic, loc, cfg)

@@ -166,7 +166,7 @@ def test_accepted_fixes_keep_the_vehicle_in_the_corridor_dead_reckoning_leaves_i
     assert "closed loop: max drift m (corridor 20 m)" in capsys.readouterr().out
     data = json.loads((out / "report.json").read_text())
     c = data["closed_loop"]
-    assert data["accepted_fixes"] >= 10 and c["fixes_used"] + c["fixes_gated"] == data["accepted_fixes"]
+    assert data["accepted_fixes"] >= 9 and c["fixes_used"] + c["fixes_gated"] == data["accepted_fixes"]
     assert c["corridor_m"] == 20.0 and c["drift"]["bias_mps"] == 0.3 and c["drift"]["seed"] == 0
     assert c["navsvc"]["within_corridor"] and c["navsvc"]["max_drift_m"] < 20.0
     assert not c["dead_reckoning"]["within_corridor"] and c["dead_reckoning"]["max_drift_m"] > 25.0
@@ -179,11 +179,13 @@ def test_accepted_fixes_keep_the_vehicle_in_the_corridor_dead_reckoning_leaves_i
 
 
 @pytest.mark.timeout(120)
-def test_at_the_default_ekf3_checks_no_fix_is_accepted_and_the_loop_is_dead_reckoning(seneca_piece):
+def test_at_the_default_ekf3_checks_only_the_rare_tight_fix_is_accepted_and_the_loop_drifts(seneca_piece):
     report = replay(FolderCsvSequence(seneca_piece), ORTHO, localizer="ncc", closed_loop=ClosedLoopConfig())
     c = report.closed_loop
-    assert report.fixes >= 10 and report.accepted_fixes == 0 and c["fixes_used"] == 0 and c["fixes_gated"] == 0
-    assert math.isclose(c["navsvc"]["max_drift_m"], c["dead_reckoning"]["max_drift_m"], abs_tol=1e-9)
+    # EKF3's hAcc check (5 m x EK3_CHECK_SCALE 100 %) refuses the fixes whose reported 1-sigma is wider
+    assert report.fixes >= 9 and report.accepted_fixes <= 0.2 * report.fixes
+    assert set(report.rejected) == {"hacc"} and sum(report.rejected.values()) >= 0.8 * report.fixes
+    assert c["fixes_used"] + c["fixes_gated"] == report.accepted_fixes
     assert not c["navsvc"]["within_corridor"]
 
 

@@ -31,9 +31,11 @@ def test_px4_takes_hil_gps_once_mav_usehilgps_is_set(flight):
     fixed = [r for r in report.per_frame if r.fixed]
     # PX4's EKF2_REQ_EPH (3 m) refuses every fix whose honest sigma is above it; eph is our 1-sigma in cm
     refused = [r for r in fixed if r.sigma_m > 3.0]
-    assert refused and all(r.reject_reason == f"hacc {r.sigma_m:.1f} m > 3.0 m" for r in refused)
+    assert all(r.reject_reason == f"hacc {r.sigma_m:.1f} m > 3.0 m" for r in refused)
     assert all(r.accepted for r in fixed if r.sigma_m <= 3.0)
-    assert report.rejected == {"hacc": len(refused)}
+    assert report.rejected == ({"hacc": len(refused)} if refused else {})
+    stricter = replay(flight, ORTHO, autopilot="px4", output="hil_gps", autopilot_params={"EKF2_REQ_EPH": 1.0})
+    assert stricter.fixes >= N_FRAMES - 1 and stricter.rejected == {"hacc": stricter.fixes}  # every sigma > 1 m
     looser = replay(flight, ORTHO, autopilot="px4", output="hil_gps", autopilot_params={"EKF2_REQ_EPH": 50.0})
     assert looser.accepted_fixes == looser.fixes >= N_FRAMES - 1 and looser.rejected == {}
 
