@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .errors import ConfigError
+from .overrides import build_with_overrides
 
 #: outputs the daemon knows; ``gps_input`` is implemented here, the others by ``navsvc/outputs/<name>.py``
 KNOWN_OUTPUTS = ("gps_input", "odometry", "vision_position_estimate", "hil_gps", "statustext", "named_value_float")
@@ -413,33 +414,12 @@ def parse_file(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def apply_overrides(data: dict[str, Any], overrides: list[str], where: str = "--set") -> dict[str, Any]:
-    """Apply ``SECTION.KEY=VALUE`` overrides (VALUE in TOML syntax; a bare word is a string) to raw config dicts."""
-    import tomllib
-
-    out = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
-    for item in overrides:
-        lhs, eq, rhs = item.partition("=")
-        section, dot, key = lhs.strip().partition(".")
-        if not (eq and dot and section and key):
-            raise ConfigError(f"{where}: expected SECTION.KEY=VALUE, got {item!r}")
-        try:
-            value = tomllib.loads(f"v = {rhs.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = rhs.strip()
-        out.setdefault(section, {})
-        if not isinstance(out[section], dict):
-            raise ConfigError(f"{where}: section {section!r} is not a table in the config, got {out[section]!r}")
-        out[section][key] = value
-    return out
-
-
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> NavConfig:
-    """Read a TOML or JSON config (``None``: all defaults) and apply ``SECTION.KEY=VALUE`` overrides."""
+    """Read a TOML or JSON config (``None``: all defaults) and apply ``SECTION.KEY[.KEY]=VALUE`` overrides
+    (:mod:`navsvc.overrides`: an error names the file for its own keys, the ``--set`` for an override's)."""
     data = parse_file(path) if path is not None else {}
-    if overrides:
-        data = apply_overrides(data, overrides)
-    return config_from_dict(data, where=str(path) if path is not None else "config")
+    return build_with_overrides(data, list(overrides or []), str(path) if path is not None else "config",
+                                config_from_dict)
 
 
 def _toml_value(v: Any) -> str:

@@ -77,7 +77,8 @@ def test_print_config_shows_the_effective_config_with_overrides(tmp_path, capsys
 def test_cli_bad_value_is_one_line(capsys):
     rc = main(["run", "--print-config", "--set", "estimator.max_tilt_deg=120"])
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and err == "navsvc: error: config [estimator]: max_tilt_deg must be in (0, 90], got 120"
+    assert rc == 2 and err == ("navsvc: error: --set estimator.max_tilt_deg=120 [estimator]: max_tilt_deg must be in "
+                               "(0, 90], got 120")
 
 
 @pytest.mark.parametrize("name", ["sitl-arducopter.toml", "sitl-px4.toml"])

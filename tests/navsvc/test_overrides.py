@@ -62,3 +62,15 @@ def test_an_override_repaired_by_a_later_one_is_not_blamed():
         build_with_overrides({}, sets, "config", config_from_dict)
     cfg = build_with_overrides({}, sets[:2], "config", config_from_dict)
     assert (cfg.estimator.search_side_m, cfg.estimator.max_search_side_m) == (700.0, 800.0)
+
+
+def test_the_cli_names_the_set(capsys, tmp_path):
+    from navsvc.cli import main
+
+    cfg = tmp_path / "site.toml"
+    cfg.write_text("[estimator]\naccel_psd = 2.0\n")
+    assert main(["run", "--config", str(cfg), "--set", "estimator.accel_psd=abc", "--print-config"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "navsvc: error: --set estimator.accel_psd=abc [estimator]: accel_psd must be float, got 'abc'"
+    assert main(["run", "--set", "localizer.options.weights=/w/osfpi.pt", "--print-config"]) == 0
+    assert 'weights = "/w/osfpi.pt"' in capsys.readouterr().out
