@@ -50,7 +50,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(PY) -m sim.bench --out bench.json --readme README.md
+	$(PY) -m sim.bench --out bench.json --page docs/performance.md
 
 clean:
 	rm -rf $(VENV) reports build *.egg-info
