@@ -10,10 +10,15 @@ small predicates, with the autopilot source file and function named next to ever
 
 This module holds what both share: the :class:`Verdict`, the judging context and the external-nav rate estimate.
 
-One simplification, on purpose: EKF3's ``calcGpsGoodToAlign`` and EKF2's ``runGnssChecks`` gate whether GNSS fusion
-*starts* (with a 10 s pass period and, for EKF3, 1.3x hysteresis once passed). The emulator applies them to every
-message, which is stricter than the real EKF after alignment but never more lenient: a fix the emulator accepts is
-one the real EKF would also have started on.
+Two kinds of rule: stateless ones (a driver that is not configured, a frame id, a rate) and the GNSS state the
+flight stack keeps between samples, in :mod:`sim.ekf3_gps` (ArduPilot: AP_GPS primary selection, EKF3's
+``calcGpsGoodToAlign`` timers, aiding mode and position timeouts) and :mod:`sim.acceptance_px4` (EKF2's
+``GnssChecks``). That state lives in :attr:`JudgeContext.state`, one object per emulator, fed with the message times
+and with the real receiver's samples the emulator streams (:meth:`JudgeContext.note_real_gnss`). An accepted
+position message is one the stack hands to its position fusion, with the observation noise it would use
+(:attr:`Verdict.noise_m`); the innovation consistency gate needs the EKF's prediction and covariance and is applied
+where those exist: the closed loop (:mod:`sim.closed_loop`, ``pos_gate_sigma`` = EK3_POS_I_GATE / 100 or
+EKF2_GPS_P_GATE / EKF2_EVP_GATE).
 """
 
 from __future__ import annotations
@@ -40,10 +45,11 @@ class Verdict:
     accepted: bool
     reason: str | None = None
     text: str = ""
+    noise_m: float | None = None  # per-axis 1-sigma the stack fuses an accepted sample with, when it says
 
     @classmethod
-    def ok(cls, msg_type: str, time_usec: int) -> "Verdict":
-        return cls(msg_type, int(time_usec), True)
+    def ok(cls, msg_type: str, time_usec: int, noise_m: float | None = None, text: str = "") -> "Verdict":
+        return cls(msg_type, int(time_usec), True, None, text, noise_m)
 
     @classmethod
     def reject(cls, msg_type: str, time_usec: int, reason: str, text: str) -> "Verdict":
@@ -77,6 +83,14 @@ class JudgeContext:
     params: Mapping[str, float]
     system_id: int
     rates: dict[str, RateTracker] = field(default_factory=dict)
+    state: dict[str, object] = field(default_factory=dict)  # per-flavour GNSS state (sim.ekf3_gps, acceptance_px4)
+    real_gnss_t_us: int | None = None  # autopilot time of the last real GNSS sample streamed (None: never)
+    origin_known: bool = False  # the EKF has an origin (from the real GNSS or SET_GPS_GLOBAL_ORIGIN)
+
+    def note_real_gnss(self, t_us: int) -> None:
+        """The vehicle's own receiver had a 3D fix at ``t_us`` (the emulator streams it as GPS_RAW_INT)."""
+        self.real_gnss_t_us = int(t_us)
+        self.origin_known = True
 
     def p(self, name: str) -> float:
         return self.params[name]

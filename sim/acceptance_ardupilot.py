@@ -1,14 +1,23 @@
 """ArduPilot's acceptance rules for GPS_INPUT, HIL_GPS, ODOMETRY and VISION_POSITION_ESTIMATE.
 
-Each rule names the ArduPilot source it comes from (paths under ArduPilot/ardupilot, master unless noted).
-Checks run in the order the firmware runs them; the first failure is the verdict.
+Each rule names the ArduPilot source it comes from (paths under ArduPilot/ardupilot, master unless noted; the GNSS
+state between samples and its commits: :mod:`sim.ekf3_gps`). Checks run in the order the firmware runs them; the
+first failure is the verdict.
+
+Recommended (:data:`RECOMMENDED_PARAMS`, ``navsvc replay --autopilot ardupilot`` default output ``odometry``):
+ODOMETRY through ExternalNav — ``VISO_TYPE = 1``, ``EK3_SRC1_POSXY = 6`` (ArduPilot's non-GPS navigation page calls
+it the preferred input and GPS_INPUT "not recommended"); navsvc sets the EKF origin (SET_GPS_GLOBAL_ORIGIN) if none.
+GPS_INPUT (``GPS1_TYPE = 14``, or ``GPS2_TYPE = 14`` with ``gps_id = 1`` beside a real receiver and
+``GPS_AUTO_SWITCH = 1``) where a user needs GPS semantics (GPS modes, geofence on a GPS fix, a GPS failsafe).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from .acceptance import JudgeContext, Verdict, check_rate, finite, message_time_usec
+from .ekf3_gps import Ekf3GpsState, GpsSample
 
 # -- parameters (names as in ArduPilot; EMU_* are the emulator's own) -----------------------------------------------
 DEFAULT_PARAMS: dict[str, float] = {
@@ -16,25 +25,30 @@ DEFAULT_PARAMS: dict[str, float] = {
     "GPS2_TYPE": 0,         # 0 = none; 14 makes instance 1 a MAV GPS as well
     "EK3_CHECK_SCALE": 100,  # % scaler on EKF3's GPS check thresholds (AP_NavEKF3.cpp, _gpsCheckScaler)
     "EK3_GPS_CHECK": 31,    # bitmask of EKF3 GPS checks, default 31 (AP_NavEKF3.cpp, _gpsCheck)
+    "EK3_POSNE_M_NSE": 0.5,  # m, floor of the GPS position noise (AP_NavEKF3.cpp @ 00858cb6, POSNE_M_NSE_DEFAULT)
+    "EK3_POS_I_GATE": 500,  # % sigma, position innovation gate (POS_I_GATE_DEFAULT; applied by sim.closed_loop)
+    "GPS_AUTO_SWITCH": 1,   # 0 none, 1 use best, 2 blend, 3 primary if 3D (AP_GPS.cpp, update_primary)
+    "GPS_PRIMARY": 0,       # zero-based instance GPS_AUTO_SWITCH = 0 keeps
     "EK3_SRC1_POSXY": 3,    # 3 = GPS, 6 = ExternalNav (libraries/AP_NavEKF/AP_NavEKF_Source.h, SourceXY)
     "VISO_TYPE": 0,         # 0 = none, 1 = MAVLink (libraries/AP_VisualOdom/AP_VisualOdom.cpp)
     "VISO_QUAL_MIN": 0,     # samples with quality below this are not passed to the EKF (AP_VisualOdom.cpp)
     "EMU_EXTNAV_MIN_HZ": 4.0,  # ArduPilot's ExternalNav documentation: "at least 4 Hz"
+    "EMU_EKF_ALIGNED": 1,   # 1: EKF3 navigated on the real receiver until denial (AID_ABSOLUTE); 0: unaligned
+    "EMU_PREARM_GPS_CHECKS": 0,  # 1: every GPS sample must pass calcGpsGoodToAlign (pre-arm; the old rule)
 }
 
-# EKF3 GPS check mask bits (libraries/AP_NavEKF3/AP_NavEKF3_core.h, MASK_GPS_*)
-MASK_GPS_NSATS = 1 << 0
-MASK_GPS_HDOP = 1 << 1
-MASK_GPS_POS_ERR = 1 << 3
+# the recommended set for navsvc (module docstring); the replay's output_params adds it for 'odometry'
+RECOMMENDED_OUTPUT = "odometry"
+RECOMMENDED_PARAMS: dict[str, float] = {"VISO_TYPE": 1, "EK3_SRC1_POSXY": 6}
 
 # GPS_INPUT_IGNORE_FLAGS (MAVLink common.xml), as AP_GPS_MAV::handle_msg tests them
 IGNORE_HDOP = 2
 IGNORE_HORIZONTAL_ACCURACY = 64
+IGNORE_VEL_HORIZ = 8
 
 GPS_TYPE_MAV = 14
 SOURCE_XY_GPS = 3
 SOURCE_XY_EXTNAV = 6
-GPS_OK_FIX_3D = 3
 GPS_UNKNOWN_DOP = 65535  # AP_GPS.h: unknown DOP is UINT16_MAX (in 1/100); a GPS_INPUT without HDOP leaves it there
 SATS_UNKNOWN = 255       # HIL_GPS: 255 = unknown, AP_GPS_MAV keeps the previous count (0 at start)
 MAV_FRAME_LOCAL_FRD = 20
@@ -52,7 +66,9 @@ def _gps_driver_rules(kind: str, t: int, gps_id: int | None, ctx: JudgeContext) 
     if not instances:
         return Verdict.reject(kind, t, "gps_type",
                               f"{kind} ignored: no GPSn_TYPE = {GPS_TYPE_MAV} (GPS1_TYPE={int(ctx.p('GPS1_TYPE'))})")
-    # libraries/AP_GPS/AP_GPS_MAV.cpp, AP_GPS_MAV::handle_msg: "if (state.instance != packet.gps_id) return;"
+    # libraries/AP_GPS/AP_GPS_MAV.cpp, AP_GPS_MAV::handle_msg: "if (state.instance != packet.gps_id) return;" in
+    # current releases (AP_GPS::handle_msg hands every message to every MAV driver); the stored copies read here
+    # (@ 0033c49a60a92901e8fc647b8a37eb781f83abd9, 0fd5fbf2) predate that test and let any gps_id through
     if gps_id is not None and gps_id not in instances:
         return Verdict.reject(kind, t, "gps_id", f"gps_id {gps_id} != instance {instances[0]}")
     # libraries/AP_NavEKF/AP_NavEKF_Source.h: EKF3 fuses GPS position only while EK3_SRC1_POSXY = 3 (GPS)
@@ -60,28 +76,6 @@ def _gps_driver_rules(kind: str, t: int, gps_id: int | None, ctx: JudgeContext) 
         return Verdict.reject(kind, t, "posxy_source",
                               f"{kind} not used: EK3_SRC1_POSXY={int(ctx.p('EK3_SRC1_POSXY'))} (GPS is {SOURCE_XY_GPS})")
     return None
-
-
-def _ekf3_gps_rules(kind: str, t: int, fix_type: int, hacc_m: float | None, hdop: float, sats: int,
-                    ctx: JudgeContext) -> Verdict:
-    # libraries/AP_NavEKF3/AP_NavEKF3_Measurements.cpp, NavEKF3_core::readGpsData: only
-    # "gps.status() >= AP_DAL_GPS::GPS_OK_FIX_3D" samples are put in the GPS buffer
-    if fix_type < GPS_OK_FIX_3D:
-        return Verdict.reject(kind, t, "fix_type", f"fix_type {fix_type} < {GPS_OK_FIX_3D}")
-    # libraries/AP_NavEKF3/AP_NavEKF3_VehicleStatus.cpp, NavEKF3_core::calcGpsGoodToAlign
-    scale = 0.01 * float(ctx.p("EK3_CHECK_SCALE"))
-    mask = int(ctx.p("EK3_GPS_CHECK"))
-    limit = 5.0 * scale
-    # "hAccFail = (hAcc > 5.0f*checkScaler) && (_gpsCheck & MASK_GPS_POS_ERR)", only when the receiver reports hAcc
-    if hacc_m is not None and mask & MASK_GPS_POS_ERR and hacc_m > limit:
-        return Verdict.reject(kind, t, "hacc", f"hacc {hacc_m:.1f} m > {limit:.1f} m")
-    # "hdopFail = (gps.get_hdop() > 250) && (_gpsCheck & MASK_GPS_HDOP)" (hdop in 1/100; not scaled)
-    if mask & MASK_GPS_HDOP and hdop > 2.5:
-        return Verdict.reject(kind, t, "hdop", f"hdop {hdop:.1f} > 2.5")
-    # "numSatsFail = (gps.num_sats() < 6) && (_gpsCheck & MASK_GPS_NSATS)"
-    if mask & MASK_GPS_NSATS and sats < 6:
-        return Verdict.reject(kind, t, "sats", f"sats {sats} < 6")
-    return Verdict.ok(kind, t)
 
 
 def judge_gps_input(msg, ctx: JudgeContext) -> Verdict:
@@ -97,7 +91,10 @@ def judge_gps_input(msg, ctx: JudgeContext) -> Verdict:
     hdop = GPS_UNKNOWN_DOP / 100.0 if flags & IGNORE_HDOP else float(msg.hdop)
     if hacc is not None and not math.isfinite(hacc):
         hacc = math.inf
-    return _ekf3_gps_rules(kind, t, int(msg.fix_type), hacc, hdop, int(msg.satellites_visible), ctx)
+    instance = int(msg.gps_id) if int(msg.gps_id) in mav_instances(ctx) else mav_instances(ctx)[0]
+    sample = GpsSample(kind, t, instance, int(msg.fix_type), hacc, hdop, int(msg.satellites_visible),
+                       not flags & IGNORE_VEL_HORIZ)
+    return Ekf3GpsState.of(ctx).judge(sample, ctx)
 
 
 def judge_hil_gps(msg, ctx: JudgeContext) -> Verdict:
@@ -110,7 +107,9 @@ def judge_hil_gps(msg, ctx: JudgeContext) -> Verdict:
         return early
     sats = int(msg.satellites_visible)
     sats = 0 if sats >= SATS_UNKNOWN else sats
-    return _ekf3_gps_rules(kind, t, int(msg.fix_type), None, min(int(msg.eph), GPS_UNKNOWN_DOP) / 100.0, sats, ctx)
+    sample = GpsSample(kind, t, mav_instances(ctx)[0], int(msg.fix_type), None,
+                       min(int(msg.eph), GPS_UNKNOWN_DOP) / 100.0, sats, True)
+    return Ekf3GpsState.of(ctx).judge(sample, ctx)
 
 
 def _extnav_rules(kind: str, t: int, ctx: JudgeContext, quality: int | None) -> Verdict:
@@ -141,7 +140,14 @@ def judge_odometry(msg, ctx: JudgeContext) -> Verdict:
                               f"odometry child_frame_id {int(msg.child_frame_id)} != {MAV_FRAME_BODY_FRD}")
     if not finite(msg.x, msg.y, msg.z):
         return Verdict.reject(kind, t, "nonfinite", "odometry position not finite")
-    return _extnav_rules(kind, t, ctx, int(getattr(msg, "quality", 0)))
+    verdict = _extnav_rules(kind, t, ctx, int(getattr(msg, "quality", 0)))
+    # handle_odometry: "posErr = sqrtf(pose_covariance[0] + [6] + [11])" (skipped when [0] is NaN);
+    # AP_NavEKF3_PosVelFusion.cpp @ 0005fc0a, FuseVelPosNED: R = sq(constrain(extNavDataDelayed.posErr, 0.01, 10))
+    cov = list(getattr(msg, "pose_covariance", None) or [])
+    if verdict.accepted and len(cov) >= 12 and finite(cov[0], cov[6], cov[11]) and cov[0] + cov[6] + cov[11] >= 0:
+        pos_err = math.sqrt(cov[0] + cov[6] + cov[11])
+        verdict = dataclasses.replace(verdict, noise_m=min(max(pos_err, 0.01), 10.0))
+    return verdict
 
 
 def judge_vision_position_estimate(msg, ctx: JudgeContext) -> Verdict:

@@ -124,6 +124,7 @@ class AutopilotEmulator:
         elif kind == "SET_GPS_GLOBAL_ORIGIN":
             with self._lock:
                 self.origin = (msg.latitude / 1e7, msg.longitude / 1e7)
+                self._ctx.origin_known = True
         if kind == "GPS_INPUT":
             rec = ReceivedGpsInput(time.monotonic(), int(msg.time_usec), int(msg.gps_id), int(msg.fix_type),
                                    msg.lat / 1e7, msg.lon / 1e7, float(msg.horiz_accuracy), float(msg.hdop),
@@ -238,6 +239,7 @@ class AutopilotEmulator:
                                               alt_mm, 80, 120, 0, 65535, 12))
             with self._lock:
                 self._ekf_latlon = gnss_latlon
+                self._ctx.note_real_gnss(int(t_boot_us))  # the GNSS state (sim.ekf3_gps) knows the receiver had a fix
                 if self.origin is None:
                     self.origin = gnss_latlon
         with self._lock:

@@ -15,6 +15,12 @@ from sim.errors import EmulatorError
 
 LAT, LON = 42.8, -76.9
 NAN21 = [0.0] * 21
+PREARM = {"EMU_PREARM_GPS_CHECKS": 1}
+
+
+def real_gnss(emu, t_us=1_000_000):
+    """The vehicle's own receiver has a fix at ``t_us`` (then it is denied): GPS_RAW_INT streamed by the emulator."""
+    emu.send_state(t_us, 0.0, 50.0, 200.0, (LAT, LON))
 
 
 @contextmanager
@@ -65,12 +71,16 @@ def only(verdicts) -> Verdict:
     (dict(gps_id=1), None, "gps_id", "gps_id 1 != instance 0"),
     (dict(fix_type=2), None, "fix_type", "fix_type 2 < 3"),
     (dict(fix_type=1), None, "fix_type", "fix_type 1 < 3"),
-    (dict(hacc=20.0), None, "hacc", "hacc 20.0 m > 5.0 m"),
-    (dict(hacc=7.2), None, "hacc", "hacc 7.2 m > 5.0 m"),
-    (dict(hdop=3.1), None, "hdop", "hdop 3.1 > 2.5"),
-    (dict(sats=4), None, "sats", "sats 4 < 6"),
-    (dict(hacc=12.0), {"EK3_CHECK_SCALE": 200}, "hacc", "hacc 12.0 m > 10.0 m"),
-    (dict(ignore_flags=2), None, "hdop", "hdop 655.4 > 2.5"),  # HDOP ignored -> stays unknown (UINT16_MAX/100)
+    # EMU_PREARM_GPS_CHECKS = 1: calcGpsGoodToAlign's thresholds on every sample (pre-arm; the former rule)
+    (dict(hacc=20.0), PREARM, "hacc", "hacc 20.0 m > 5.0 m"),
+    (dict(hacc=7.2), PREARM, "hacc", "hacc 7.2 m > 5.0 m"),
+    (dict(hdop=3.1), PREARM, "hdop", "hdop 3.1 > 2.5"),
+    (dict(sats=4), PREARM, "sats", "sats 4 < 6"),
+    (dict(hacc=12.0), {**PREARM, "EK3_CHECK_SCALE": 200}, "hacc", "hacc 12.0 m > 10.0 m"),
+    (dict(ignore_flags=2), PREARM, "hdop", "hdop 655.4 > 2.5"),  # HDOP ignored -> stays unknown (UINT16_MAX/100)
+    # without the real receiver's fix before, EKF3 is not aligned: the first sample counts as a failed check
+    (dict(), None, "not_aligned", "EKF3 not using GPS (AID_NONE): gpsGoodToAlign needs 10 s without a failed check "
+                                  "(0.0 s; last: -)"),
     (dict(), {"GPS1_TYPE": 1}, "gps_type", "GPS_INPUT ignored: no GPSn_TYPE = 14 (GPS1_TYPE=1)"),
     (dict(), {"EK3_SRC1_POSXY": 6}, "posxy_source", "GPS_INPUT not used: EK3_SRC1_POSXY=6 (GPS is 3)"),
 ])
@@ -89,19 +99,84 @@ def test_ardupilot_rejects_gps_input_with_the_right_reason(kwargs, params, reaso
     (dict(hacc=50.0, ignore_flags=64), None),  # horizontal accuracy ignored -> no hAcc check (have_ha false)
     (dict(sats=3), {"EK3_GPS_CHECK": 0}),
     (dict(gps_id=1), {"GPS2_TYPE": 14}),
+    (dict(hacc=20.0), None),  # in AID_ABSOLUTE: fused with R = hAcc^2, whatever calcGpsGoodToAlign says
+    (dict(hdop=3.1, sats=4), None),
 ])
-def test_ardupilot_accepts_good_gps_input_and_moves_the_ekf(kwargs, params):
+def test_ardupilot_in_flight_fuses_gps_input_and_moves_the_ekf(kwargs, params):
     with emulator_and_sender("ardupilot", params) as (emu, link):
-        v = only(send_and_judge(emu, link, [gps_input(link, lat=LAT + 0.001, **kwargs)]))
+        real_gnss(emu)
+        v = only(send_and_judge(emu, link, [gps_input(link, 2_000_000, lat=LAT + 0.001, **kwargs)]))
         assert v.accepted and v.reason is None
         assert emu.ekf_latlon == pytest.approx((LAT + 0.001, LON))
 
 
-def test_ardupilot_hil_gps_uses_eph_as_hdop():
+def test_ardupilot_noise_is_the_hacc_envelope_floored_at_posne_m_nse():
     with emulator_and_sender("ardupilot") as (emu, link):
+        real_gnss(emu)
+        vs = send_and_judge(emu, link, [gps_input(link, 2_000_000, hacc=20.0), gps_input(link, 3_000_000, hacc=2.0),
+                                        gps_input(link, 9_000_000, hacc=0.2),
+                                        gps_input(link, 9_500_000, hacc=0.2, sats=5),
+                                        gps_input(link, 9_600_000, ignore_flags=64)])
+        assert all(v.accepted for v in vs)
+        # 20 m, then 20 x (1 - 0.0002 x 1000 ms) = 16 m, then after 6 s the envelope has decayed: the 0.5 m floor;
+        # 5 satellites: gpsNoiseScaler 1.4; no hAcc: EK3_POSNE_M_NSE (gpsPosAccuracy = 0)
+        assert [v.noise_m for v in vs] == pytest.approx([20.0, 16.0, 0.5, 0.7, 0.5])
+
+
+def test_ardupilot_unaligned_ekf_needs_10_s_of_passing_checks_to_start():
+    with emulator_and_sender("ardupilot") as (emu, link):
+        vs = send_and_judge(emu, link, [gps_input(link, i * 1_000_000, hacc=2.0) for i in range(1, 13)])
+        assert [v.reason for v in vs] == ["not_aligned"] * 11 + [None]
+        assert vs[-1].text == "EKF3 started using GPS: position reset to the sample"
+    with emulator_and_sender("ardupilot") as (emu, link):  # a failing hAcc restarts the 10 s
+        vs = send_and_judge(emu, link, [gps_input(link, i * 1_000_000, hacc=2.0 if i != 6 else 8.0)
+                                        for i in range(1, 18)])
+        assert [v.reason for v in vs].index(None) == 16 and "hacc 8.0 m > 5.0 m" in vs[6].text
+
+
+def test_ardupilot_after_15_s_without_position_the_ekf_stops_aiding_and_must_realign():
+    with emulator_and_sender("ardupilot") as (emu, link):
+        real_gnss(emu)
+        bad, good = send_and_judge(emu, link, [gps_input(link, 20_000_000, hacc=20.0),
+                                               gps_input(link, 21_000_000, hacc=3.0)])
+        # attAidLossCritical -> AID_NONE; the 20 m sample fails calcGpsGoodToAlign and 19 s without a pass
+        # clears gpsGoodToAlign, so the next good one must wait 10 s
+        assert bad.reason == good.reason == "not_aligned"
+    with emulator_and_sender("ardupilot") as (emu, link):
+        real_gnss(emu)
+        v = only(send_and_judge(emu, link, [gps_input(link, 20_000_000, hacc=6.0)]))  # 6 m < 5 m x 1.3: passes
+        assert v.accepted and v.text == "EKF3 started using GPS: position reset to the sample"
+
+
+def test_ardupilot_position_timeout_resets_to_the_sample():
+    with emulator_and_sender("ardupilot") as (emu, link):
+        real_gnss(emu)
+        v = only(send_and_judge(emu, link, [gps_input(link, 10_000_000, hacc=30.0)]))
+        assert v.accepted and v.text == "position timeout (9.0 s): reset to the sample"
+
+
+@pytest.mark.parametrize("auto_switch, reason", [(0, "not_primary"), (1, None), (2, None), (3, None)])
+def test_ardupilot_gps2_takes_over_when_the_real_receiver_is_denied(auto_switch, reason):
+    params = {"GPS1_TYPE": 1, "GPS2_TYPE": 14, "GPS_AUTO_SWITCH": auto_switch}
+    with emulator_and_sender("ardupilot", params) as (emu, link):
+        real_gnss(emu, 1_000_000)
+        during, after = send_and_judge(emu, link, [gps_input(link, 1_000_000, gps_id=1),
+                                                   gps_input(link, 2_000_000, gps_id=1)])
+        assert during.reason == "not_primary" and during.text.startswith("GPS2 not primary (GPS1 selected")
+        assert after.reason == reason
+        if reason is None:
+            assert after.text == "GPS2 now in use: position reset to the sample"
+
+
+def test_ardupilot_hil_gps_uses_eph_as_hdop():
+    with emulator_and_sender("ardupilot", PREARM) as (emu, link):
         good, bad = send_and_judge(emu, link, [hil_gps(link, eph_cm=120), hil_gps(link, 2_000_000, eph_cm=300)])
-        assert good.accepted
+        assert good.reason == "not_aligned"  # passes the thresholds, but the EKF is not aligned yet
         assert (bad.accepted, bad.reason, bad.text) == (False, "hdop", "hdop 3.0 > 2.5")
+    with emulator_and_sender("ardupilot") as (emu, link):
+        real_gnss(emu)
+        v = only(send_and_judge(emu, link, [hil_gps(link, 2_000_000, eph_cm=300)]))
+        assert v.accepted and v.noise_m == pytest.approx(0.5)  # no hAcc: EK3_POSNE_M_NSE
 
 
 # -- ArduPilot: ExternalNav ----------------------------------------------------------------------------------------
@@ -189,17 +264,35 @@ def test_px4_hil_gps_needs_matching_system_id():
         assert (v.reason, v.text) == ("sysid", "HIL_GPS ignored: sender system id 2 != MAV_SYS_ID 1")
 
 
-@pytest.mark.parametrize("kwargs, reason, text", [
-    (dict(), None, ""),
-    (dict(fix_type=1), "fix_type", "fix_type 1 < 3"),
-    (dict(sats=4), "sats", "sats 4 < 6"),
-    (dict(eph_cm=720), "hacc", "hacc 7.2 m > 3.0 m"),
+@pytest.mark.parametrize("kwargs, params, reason, text", [
+    (dict(), None, None, ""),
+    (dict(eph_cm=720), None, None, ""),  # in flight: hAcc <= 50 m (GnssChecks::runSimplifiedChecks)
+    (dict(sats=4), None, None, ""),      # the satellite count is a pre-flight check only
+    (dict(eph_cm=6000), None, "hacc", "hacc 60.0 m > 50.0 m"),
+    (dict(fix_type=1), None, "fix_type", "fix_type 1 < 3"),
+    (dict(eph_cm=720), PREARM, "hacc", "hacc 7.2 m > 3.0 m"),  # pre-flight checks: EKF2_REQ_EPH
+    (dict(sats=4), PREARM, "sats", "sats 4 < 6"),
 ])
-def test_px4_hil_gps_ekf2_checks(kwargs, reason, text):
-    with emulator_and_sender("px4", {"MAV_USEHILGPS": 1}) as (emu, link):
-        v = only(send_and_judge(emu, link, [hil_gps(link, lat=LAT + 0.001, **kwargs)]))
+def test_px4_hil_gps_ekf2_checks(kwargs, params, reason, text):
+    with emulator_and_sender("px4", {"MAV_USEHILGPS": 1, **(params or {})}) as (emu, link):
+        real_gnss(emu)
+        v = only(send_and_judge(emu, link, [hil_gps(link, 2_000_000, lat=LAT + 0.001, **kwargs)]))
         assert (v.accepted, v.reason, v.text) == (reason is None, reason, text)
-        assert (emu.ekf_latlon is not None) == (reason is None)
+        assert (emu.ekf_latlon != (LAT, LON)) == (reason is None)
+        if reason is None:  # Ekf::updateGnssPos: max(hacc, EKF2_GPS_P_NOISE)
+            assert v.noise_m == pytest.approx(max(kwargs.get("eph_cm", 150) / 100, 0.5))
+
+
+def test_px4_hil_gps_needs_10_s_of_passing_checks_after_a_failure():
+    with emulator_and_sender("px4", {"MAV_USEHILGPS": 1}) as (emu, link):
+        vs = send_and_judge(emu, link, [hil_gps(link, i * 1_000_000) for i in range(1, 13)])
+        # isTimedOut: "timestamp + timeout < now", so 10 s after the first sample is not yet enough
+        assert [v.reason for v in vs] == ["gnss_checks"] * 11 + [None]
+        assert vs[0].text == "GNSS checks passing 0.0 s < EKF2_REQ_GPS_H 10 s (last: first sample)"
+    with emulator_and_sender("px4", {"MAV_USEHILGPS": 1}) as (emu, link):
+        real_gnss(emu)
+        vs = send_and_judge(emu, link, [hil_gps(link, 2_000_000, eph_cm=6000), hil_gps(link, 3_000_000)])
+        assert [v.reason for v in vs] == ["hacc", "gnss_checks"]
 
 
 def test_px4_odometry_frames_estimator_and_rate():

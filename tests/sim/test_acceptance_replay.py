@@ -35,8 +35,9 @@ def _check_consistent(report):
     return fixed
 
 
-def test_default_ekf3_checks_refuse_fixes_whose_sigma_exceeds_5_m(short_flight):
-    report = replay(FolderCsvSequence(short_flight), SENECA / "ortho_0p30m.tif", localizer="ncc")
+def test_prearm_ekf3_checks_refuse_fixes_whose_sigma_exceeds_5_m(short_flight):
+    report = replay(FolderCsvSequence(short_flight), SENECA / "ortho_0p30m.tif", localizer="ncc",
+                    autopilot_params={"EMU_PREARM_GPS_CHECKS": 1})
     fixed = _check_consistent(report)
     # (3, not 8: the integrity monitor withholds the first fixes taken through the wide gate after the GNSS start)
     assert report.autopilot == "ardupilot" and report.fixes >= 3
@@ -47,9 +48,17 @@ def test_default_ekf3_checks_refuse_fixes_whose_sigma_exceeds_5_m(short_flight):
     assert report.rejected.get("hacc", 0) == sum(1 for r in fixed if r.sigma_m > 5.0)
 
 
+def test_in_flight_ekf3_fuses_gps_input_with_its_hacc_unless_it_stopped_aiding(short_flight):
+    report = replay(FolderCsvSequence(short_flight), SENECA / "ortho_0p30m.tif", localizer="ncc")
+    fixed = _check_consistent(report)
+    assert set(report.rejected) <= {"not_aligned", "fix_type"}  # a gap > 15 s drops EKF3 to AID_NONE
+    assert all(r.reject_reason is None or r.reject_reason.startswith("EKF3 not using GPS") for r in fixed)
+
+
 def test_a_looser_check_scale_accepts_fixes(short_flight):
     report = replay(FolderCsvSequence(short_flight), SENECA / "ortho_0p30m.tif", localizer="ncc",
-                    autopilot_params={"EK3_CHECK_SCALE": 1000, "EK3_GPS_CHECK": 31 & ~2})  # HDOP check off
+                    autopilot_params={"EK3_CHECK_SCALE": 1000, "EK3_GPS_CHECK": 31 & ~2,  # HDOP check off
+                                      "EMU_PREARM_GPS_CHECKS": 1})
     _check_consistent(report)
     assert report.accepted_fixes == report.fixes > 0 and report.rejected == {}
 
