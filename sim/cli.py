@@ -70,7 +70,8 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
     p.add_argument("--report", help="folder for report.json and the plots")
     p.add_argument("--no-plots", action="store_true", help="do not draw the PNG plots beside report.json")
     p.add_argument("--autopilot", default="ardupilot", choices=AUTOPILOTS, help="emulated flight stack's rules")
-    p.add_argument("--output", default="gps_input", choices=OUTPUTS, help="position message the daemon sends")
+    p.add_argument("--output", choices=OUTPUTS, help="position message the daemon sends (default: the stack's "
+                   "recommended one, odometry: ArduPilot ExternalNav / PX4 external vision)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="autopilot parameter over the flavour's defaults, e.g. EK3_CHECK_SCALE=300 (repeatable)")
     p.add_argument("--realtime", action="store_true", help="push frames at their timestamps (default: as fast as "

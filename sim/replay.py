@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import threading
 import time
 from pathlib import Path
@@ -54,6 +55,9 @@ log = logging.getLogger(__name__)
 BOOT_OFFSET_US = 10_000_000
 OUTPUTS = ("gps_input", "hil_gps", "odometry")
 AUTOPILOTS = ("ardupilot", "px4")
+# each stack's recommended output (sim.acceptance_ardupilot / sim.acceptance_px4 RECOMMENDED_OUTPUT): ODOMETRY,
+# as ExternalNav (ArduPilot) and external vision (PX4); the replay's default when no output is named
+RECOMMENDED_OUTPUT = {"ardupilot": "odometry", "px4": "odometry"}
 MESSAGE_WAIT_S = 2.0
 
 
@@ -110,14 +114,18 @@ def progress_detail(observations: list[FrameObservation]) -> str:
 
 def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfov_deg: float | None = None,
            config: NavConfig | None = None, autopilot: str = "ardupilot",
-           autopilot_params: dict[str, float] | None = None, output: str = "gps_input", realtime: bool = False,
+           autopilot_params: dict[str, float] | None = None, output: str | None = "gps_input", realtime: bool = False,
            closed_loop: ClosedLoopConfig | None = None) -> ReplayReport:
     """Run ``sequence`` over the map at ``map_path`` and score it; the emulator applies ``autopilot``'s acceptance
-    rules with :func:`output_params` and then ``autopilot_params`` over its defaults."""
+    rules with :func:`output_params` and then ``autopilot_params`` over its defaults; ``output`` None: the
+    stack's recommended output (:data:`RECOMMENDED_OUTPUT`; ``navsvc replay`` without ``--output``). The library
+    default stays ``gps_input``, which the integrity calibration and the older reports were measured with."""
     hfov = hfov_deg if hfov_deg is not None else sequence.hfov_deg
     if hfov is None:
         raise SequenceError(f"{sequence.name}: camera field of view unknown: give --hfov-deg, a camera.json "
                             f"({{\"hfov_deg\": ...}}) or a footprint_width_m column in flight.csv")
+    if output is None and autopilot in RECOMMENDED_OUTPUT:
+        output = RECOMMENDED_OUTPUT[autopilot]
     if output not in OUTPUTS:
         raise SimConfigError(f"replay output must be one of {', '.join(OUTPUTS)}, got {output!r}")
     if autopilot not in AUTOPILOTS:
@@ -180,7 +188,10 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
                 observations.append(obs)
                 if loop is not None:
                     if obs.good and obs.accepted and obs.fix_lat_deg is not None:
-                        loop.correct(obs.fix_lat_deg, obs.fix_lon_deg, obs.sigma_m)
+                        # the noise the stack fuses with (per axis, Verdict.noise_m) as the loop's DRMS sigma
+                        noise = msg.verdict.noise_m if msg is not None else None
+                        loop.correct(obs.fix_lat_deg, obs.fix_lon_deg,
+                                     obs.sigma_m if noise is None else noise * math.sqrt(2.0))
                     loop.record()
             feed.close()
             worker.join(timeout=60.0)

@@ -76,5 +76,7 @@ def test_report_json_and_summary_have_the_acceptance_fields(short_flight, tmp_pa
     for key in ("accepted_fixes", "rejected", "accepted_error_m", "accepted_within_m", "autopilot", "fixes"):
         assert key in data
     assert isinstance(data["rejected"], dict) and data["accepted_fixes"] <= data["fixes"]
+    # no --output: the stack's recommended one, ODOMETRY through ExternalNav
+    assert data["output"] == "odometry" and data["autopilot_params"] == {"VISO_TYPE": 1, "EK3_SRC1_POSXY": 6}
     assert {"accepted", "reject_reason"} <= set(data["per_frame"][0])
     assert "accepted by autopilot (ardupilot rules)" in capsys.readouterr().out

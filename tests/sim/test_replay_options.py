@@ -27,6 +27,12 @@ def flight(tmp_path_factory):
 def test_px4_takes_hil_gps_once_mav_usehilgps_is_set(flight):
     report = replay(flight, ORTHO, autopilot="px4", output="hil_gps")
     assert report.output == "hil_gps" and report.autopilot_params == {"MAV_USEHILGPS": 1}
+    # in flight GnssChecks holds 10 s (EKF2_REQ_GPS_H) after a failing sample: navsvc's fix_type 1 HIL_GPS while it
+    # initialises is one, so this 1.5 s flight's fixes all wait
+    assert report.fixes >= N_FRAMES - 1 and report.rejected == {"gnss_checks": report.fixes}
+    # the pre-flight checks on every sample without the hold: EKF2_REQ_EPH decides each fix
+    strict = {"EMU_PREARM_GPS_CHECKS": 1, "EKF2_REQ_GPS_H": 0}
+    report = replay(flight, ORTHO, autopilot="px4", output="hil_gps", autopilot_params=strict)
     assert report.fixes >= N_FRAMES - 1 and report.error_m["median"] < 5.0
     fixed = [r for r in report.per_frame if r.fixed]
     # PX4's EKF2_REQ_EPH (3 m) refuses every fix whose honest sigma is above it; eph is our 1-sigma in cm
@@ -34,9 +40,9 @@ def test_px4_takes_hil_gps_once_mav_usehilgps_is_set(flight):
     assert all(r.reject_reason == f"hacc {r.sigma_m:.1f} m > 3.0 m" for r in refused)
     assert all(r.accepted for r in fixed if r.sigma_m <= 3.0)
     assert report.rejected == ({"hacc": len(refused)} if refused else {})
-    stricter = replay(flight, ORTHO, autopilot="px4", output="hil_gps", autopilot_params={"EKF2_REQ_EPH": 1.0})
+    stricter = replay(flight, ORTHO, autopilot="px4", output="hil_gps", autopilot_params={**strict, "EKF2_REQ_EPH": 1.0})
     assert stricter.fixes >= N_FRAMES - 1 and stricter.rejected == {"hacc": stricter.fixes}  # every sigma > 1 m
-    looser = replay(flight, ORTHO, autopilot="px4", output="hil_gps", autopilot_params={"EKF2_REQ_EPH": 50.0})
+    looser = replay(flight, ORTHO, autopilot="px4", output="hil_gps", autopilot_params={**strict, "EKF2_REQ_EPH": 50.0})
     assert looser.accepted_fixes == looser.fixes >= N_FRAMES - 1 and looser.rejected == {}
 
 
