@@ -184,7 +184,7 @@ class Ekf3GpsState:
             self.aid_absolute = False
         if not self.aid_absolute:
             if not self.good_to_align:  # readyToUseGPS: validOrigin && ... && gpsGoodToAlign
-                waited = now - self.last_fail_ms
+                waited = (now - self.last_fail_ms) / 1000.0
                 return Verdict.reject(k, t, "not_aligned", f"EKF3 not using GPS (AID_NONE): gpsGoodToAlign needs "
                                       f"10 s without a failed check ({waited:.1f} s; last: {self.fail_text or '-'})")
             ctx.origin_known = True  # readGpsData: setOrigin when gpsGoodToAlign && !validOrigin
