@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +13,12 @@ from rasterio.transform import from_origin
 
 REPO = Path(__file__).resolve().parents[1]
 SENECA = REPO / "data" / "seneca"
+
+# the osfpi localizer's ``auto`` probe (model/path_select.py) is off unless a test turns it on (its own tests do):
+# every tiny weights file would otherwise be timed for seconds; and its cache lives in a folder of this session's,
+# never the user's ~/.cache/navsvc (subprocesses inherit both)
+os.environ.setdefault("NAVSVC_PROBE_S", "0")
+os.environ.setdefault("NAVSVC_CACHE_DIR", tempfile.mkdtemp(prefix="navsvc-test-cache-"))
 
 # a UTM zone 17N origin near the Seneca field
 UTM17_EPSG = 32617

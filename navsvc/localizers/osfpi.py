@@ -3,9 +3,10 @@
 Pipeline for one frame: the north-up UAV view is resized to the network's ``uav_size`` (96) and the window to its
 ``sat_size`` (384; :meth:`OsfpiLocalizer.window_px` asks the estimator for windows of that size, so usually no
 resampling happens); off-map window pixels are filled with the mean colour of the valid ones (as in training);
-one forward pass on an inference path of :mod:`model.fastpath` (default ``auto``: ``bf16`` autocast on CPUs with
-AMX/AVX-512-bf16, float32 elsewhere; ``path`` overrides, e.g. ``compile`` — faster, but tens of seconds of
-compilation in the warm-up pass at construction); :func:`model.postprocess`
+one forward pass on an inference path of :mod:`model.fastpath` (default ``auto``, :func:`model.path_select.choose_path`:
+``bf16`` autocast on CPUs with AMX/AVX-512-bf16; elsewhere the fastest of that CPU's candidates in a probe of a few
+seconds at construction, cached per machine and weights; ``path`` overrides, e.g. ``compile`` — faster, but tens of
+seconds of compilation in the warm-up pass at construction); :func:`model.postprocess`
 (sigmoid, 33x33 Hanning filter, argmax, plus the predicted sub-pixel offset at the argmax when ``use_offset``).
 The network's position is in pixel-index coordinates of the 384 window (centre of pixel i at i); the window
 convention puts it at i + 0.5, and a window of another size is reached by scaling with
@@ -42,7 +43,8 @@ from model import postprocess
 from model.checkpoint import load_network
 from model.errors import CheckpointError
 from model.errors import ConfigError
-from model.fastpath import PATHS, auto_path, make_runner
+from model.fastpath import PATHS, make_runner
+from model.path_select import PathChoice, choose_path, weights_digest
 
 from ..errors import LocalizerError
 from ..preprocess import UavView
@@ -104,7 +106,10 @@ class OsfpiLocalizer(Localizer):
     scale, as template matching does (on 64 Susch hard pairs with a 100 m footprint in a 400 m window, the shipped
     ``osfpi_s`` scores RDS 88.5 at matched scale against 56.8 over the training mix of scales); needs the view's
     footprint (``needs_footprint``). On by default; ``scale_match=False`` feeds every window at ``sat_size`` as the
-    paper does.
+    paper does. ``probe_s``: seconds of timing for ``auto``'s probe where the CPU's capability does not settle the
+    path (0: no probe, the capability's pick; default ``$NAVSVC_PROBE_S`` or 4; :mod:`model.path_select`); ``probe_compile_s``: > 0 lets the probe try
+    ``fp32_compile`` too, rejected if compiling takes longer than that (only with ``scale_match=False``: a compiled
+    path recompiles for every new input size). The choice is in :attr:`path_choice`.
     """
 
     needs_footprint = True  # with the default scale_match (set per instance)
@@ -115,7 +120,7 @@ class OsfpiLocalizer(Localizer):
                  use_offset: bool = True, threads: int | None = None, bf16: bool | str = "auto",
                  device: str | None = None, path: str = "auto", exclusion_frac: float = 0.1, sigma_px: float = 3.0,
                  min_confidence: float = 0.0, scale_match: bool = True, min_sat_px: int = 128,
-                 max_sat_px: int = 768):
+                 max_sat_px: int = 768, probe_s: float | None = None, probe_compile_s: float = 0.0):
         if bf16 not in ("auto", True, False):
             raise LocalizerError(f"bf16 must be 'auto', True or False, got {bf16!r}")
         if threads:
@@ -128,11 +133,9 @@ class OsfpiLocalizer(Localizer):
             path = "bf16_cl" if bf16 else "fp32"
         if path != "auto" and path not in PATHS:
             raise LocalizerError(f"osfpi path must be 'auto' or one of {', '.join(PATHS)}, got {path!r}")
-        self.path = auto_path(self.device) if path == "auto" else path
-        self.net = net.to(self.device)  # builds the runner of ``path``
         self.use_offset = bool(use_offset)
-        self.uav_size = int(self.net.uav_size)
-        self.sat_size = int(self.net.sat_size)
+        self.uav_size = int(net.uav_size)
+        self.sat_size = int(net.sat_size)
         self.exclusion_frac = float(exclusion_frac)
         self.sigma_px = float(sigma_px)
         self.min_confidence = float(min_confidence)
@@ -146,6 +149,21 @@ class OsfpiLocalizer(Localizer):
         self.scale_match = scale_match
         self.needs_footprint = scale_match
         self.min_sat_px, self.max_sat_px = int(min_sat_px), int(max_sat_px)
+        net = net.to(self.device)
+        self.path_choice: PathChoice | None = None
+        if path == "auto":
+            for name, v in (("probe_s", probe_s), ("probe_compile_s", probe_compile_s)):
+                if v is None and name == "probe_s":
+                    continue
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0:
+                    raise LocalizerError(f"osfpi {name} must be a number of seconds >= 0, got {v!r}")
+            self.path_choice = choose_path(
+                net, weights_id=weights_digest(self.weights), uav_px=self.uav_size, sat_px=self.sat_size,
+                device=self.device, allow_compile=probe_compile_s > 0 and not scale_match, budget_s=None if probe_s is None else float(probe_s),
+                compile_budget_s=float(probe_compile_s))
+            path = self.path_choice.path
+        self.path = path
+        self.net = net  # builds the runner of ``path``
 
     @property
     def net(self) -> torch.nn.Module:

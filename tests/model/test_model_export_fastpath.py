@@ -8,7 +8,8 @@ import torch
 from model import create_model, postprocess
 from model.errors import ConfigError
 from model.export import ExportError, export, run_exported
-from model.fastpath import PATHS, auto_path, bf16_supported, compiler_available, make_runner
+from model.fastpath import PATHS, auto_path, bf16_supported, capability_path, compiler_available, make_runner, this_cpu
+from model.path_select import logit_tolerance
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -44,12 +45,11 @@ HAS_COMPILE_PATH = compiler_available() and bf16_supported()
 
 def _tolerance(path: str, spread: float) -> float:
     """Mean |logit - float32 logit| a path may show: a few roundings of its compute dtype (bf16: eps 2^-7, i.e.
-    2^-8 relative rounding; float32: eps 1.2e-7) times the logits' spread."""
-    dtype = torch.float32 if (auto_path("cpu") if path == "auto" else path) == "fp32" else torch.bfloat16
-    return 4 * torch.finfo(dtype).eps * spread
+    2^-8 relative rounding; float32 reorderings: eps 1.2e-7) times the logits' spread (model.path_select)."""
+    return logit_tolerance(auto_path("cpu") if path == "auto" else path, spread)
 
 
-@pytest.mark.parametrize("path", ["bf16", "bf16_cl", "auto", pytest.param("compile", marks=pytest.mark.skipif(
+@pytest.mark.parametrize("path", ["bf16", "bf16_cl", "fp32_cl", "auto", pytest.param("compile", marks=pytest.mark.skipif(
     not HAS_COMPILE_PATH, reason=COMPILE_SKIP))])
 def test_runners_stay_close_and_leave_the_network_alone(tiny, path):
     """Every path reproduces float32 to its own precision (the tiny network makes bf16 cheap even where bf16 is
@@ -96,8 +96,10 @@ def test_unknown_path_is_refused(tiny):
 
 
 def test_auto_path_follows_the_cpu():
-    assert auto_path("cpu") == ("bf16" if bf16_supported() else "fp32")
-    assert set(PATHS) >= {"fp32", "bf16", "bf16_cl", "compile"}
+    """By capability alone: bf16 on x86 with fast bf16, else fp32 (the localizer's probe may then pick another)."""
+    x86_bf16 = bf16_supported() and this_cpu().kind in ("amx", "avx512_bf16")
+    assert auto_path("cpu") == capability_path(this_cpu()) == ("bf16" if x86_bf16 else "fp32")
+    assert set(PATHS) >= {"fp32", "bf16", "bf16_cl", "compile", "fp32_cl", "fp32_compile"}
 
 
 @pytest.mark.parametrize("fmt", ["torchscript", "onnx"])

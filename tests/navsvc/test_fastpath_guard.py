@@ -38,6 +38,8 @@ def _guard_samples(root, path: str) -> list:
 
 
 def test_default_path_matches_float32_on_real_photos(seneca_pairs, one_torch_thread):
+    """``auto`` as the daemon resolves it here (the suite turns the probe off: the capability's pick; a probe would
+    pick among the same float32 family on such a CPU, held by the [fp32_cl] case of the next test)."""
     path = auto_path("cpu")
     samples = _guard_samples(seneca_pairs, path)
     fast, = check_fast_paths(seneca_pairs, ["auto"], samples=samples)
@@ -47,6 +49,15 @@ def test_default_path_matches_float32_on_real_photos(seneca_pairs, one_torch_thr
         assert fast.max_deviation_px == 0.0 and fast.refined_max_deviation_px == 0.0, fast.as_dict()
     else:  # the full guard demands 99 % over 960 pairs; on 12 pairs allow at most one outlier
         assert fast.within_tol >= fast.pairs - 1, fast.as_dict()
+
+
+def test_float32_candidates_hold_the_guard_on_real_photos(seneca_pairs, one_torch_thread):
+    """What the probe may pick where bf16 is not fast: channels-last float32 puts every peak where fp32 does (4
+    pairs, float32 numerics: no outlier allowed)."""
+    samples = _guard_samples(seneca_pairs, "fp32")
+    fast, = check_fast_paths(seneca_pairs, ["fp32_cl"], samples=samples)
+    assert fast.fast_path == "fp32_cl" and fast.pairs == 4
+    assert fast.within_tol == fast.pairs and fast.refined_share_within_tol == 1.0, fast.as_dict()
 
 
 def test_the_guard_can_fail(seneca_pairs, one_torch_thread):
