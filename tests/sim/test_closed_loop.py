@@ -179,10 +179,12 @@ def test_accepted_fixes_keep_the_vehicle_in_the_corridor_dead_reckoning_leaves_i
 
 
 @pytest.mark.timeout(120)
-def test_at_the_default_ekf3_checks_only_the_rare_tight_fix_is_accepted_and_the_loop_drifts(seneca_piece):
-    report = replay(FolderCsvSequence(seneca_piece), ORTHO, localizer="ncc", closed_loop=ClosedLoopConfig())
+def test_at_the_prearm_ekf3_checks_only_the_rare_tight_fix_is_accepted_and_the_loop_drifts(seneca_piece):
+    report = replay(FolderCsvSequence(seneca_piece), ORTHO, localizer="ncc", closed_loop=ClosedLoopConfig(),
+                    autopilot_params={"EMU_PREARM_GPS_CHECKS": 1})
     c = report.closed_loop
-    # EKF3's hAcc check (5 m x EK3_CHECK_SCALE 100 %) refuses the fixes whose reported 1-sigma is wider
+    # EKF3's hAcc check (5 m x EK3_CHECK_SCALE 100 %) on every sample, as before arming, refuses the fixes whose
+    # reported 1-sigma is wider
     assert report.fixes >= 9 and report.accepted_fixes <= 0.2 * report.fixes
     assert set(report.rejected) == {"hacc"} and sum(report.rejected.values()) >= 0.8 * report.fixes
     assert c["fixes_used"] + c["fixes_gated"] == report.accepted_fixes

@@ -53,7 +53,8 @@ def test_cli_set_reaches_the_estimator_in_replay(small_map, monkeypatch, capsys,
     caplog.set_level(logging.INFO, logger="navsvc.daemon")
     rc = main(["replay", "--synthetic", "--map", str(small_map), "--frames", "2", "--image-px", "320x240",
                "--alt-m", "30", "--speed-mps", "5", "--set", "estimator.search_side_m=100",
-               "--set", "estimator.max_search_side_m=120", "--set", "estimator.accel_psd=3"])
+               "--set", "estimator.max_search_side_m=120", "--set", "estimator.accel_psd=3",
+               "--output", "gps_input"])
     assert rc == 0 and "fixes (GPS_INPUT received)" in capsys.readouterr().out
     (daemon,) = daemons
     est = daemon.estimator
