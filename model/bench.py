@@ -2,8 +2,11 @@
 
 ``python -m model.bench [--threads 2] [--runs 30] [--paths fp32,bf16,bf16_cl,compile] [--json OUT]`` prints one
 JSON object (``--profile PATH`` instead prints where that path's time per frame goes, by operator group):
-- ``roofline``: measured fp32 and bf16 matmul throughput (TFLOP/s; 2048^3 products, best of several) on
-  ``--threads`` threads, and the time OS-FPI's arithmetic would take at the bf16 rate (2 FLOP per MAC, every
+- ``cpu``: the CPU's model, kind and decision-relevant flags (:mod:`model.cpu_caps`); the paths timed by default are
+  the ones that make sense for it (:func:`default_paths`);
+- ``auto``: what the ``auto`` path resolves to here (:func:`model.path_select.choose_path`, a fresh probe: no cache);
+- ``roofline``: measured fp32 and (where bf16 is fast) bf16 matmul throughput (TFLOP/s; 2048^3 products, best of
+  several) on ``--threads`` threads, and the time OS-FPI's arithmetic would take at the faster rate (2 FLOP per MAC, every
   matrix product counted: conv/linear layers, attention, correlation);
 - ``inference``: per path, ms per frame at batch 1 (median and p95 of ``--runs`` timed runs after warm-up, the paths
   interleaved in rounds), the ratio to the bf16 roofline time and the speed-up over ``fp32``; and whether the path's post-processed peak matches
@@ -19,13 +22,15 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from model.complexity import measure
-from model.fastpath import PATHS, bf16_supported, compiler_available, make_runner
+from model.cpu_caps import CpuCaps
+from model.fastpath import COMPILED_PATHS, PATHS, bf16_supported, compiler_available, make_runner, this_cpu
 from model.losses import fpi_loss
 from model.postprocess import postprocess
 from model.registry import create_model
@@ -56,12 +61,16 @@ def _time_ms(fn, runs: int, warmup: int = 3) -> list[float]:
     return out
 
 
-def inference(paths: list[str], runs: int, macs: int, seed: int = 0, rounds: int = 5) -> dict[str, Any]:
+def inference(paths: list[str], runs: int, macs: int, seed: int = 0, rounds: int = 5,
+              bf16_probe: bool | None = None) -> dict[str, Any]:
     """Each path's ms per frame, and the roofline they are compared with. The paths are timed interleaved —
     ``rounds`` rounds, each running every path ``runs / rounds`` times in turn and then the fp32 and bf16 matmul
     probes — so a drift of the machine's speed during the run (tens of per cent on this project's shared 2-core
     machine) moves every path and the roofline alike, and the ratios stay comparable. The roofline is the median
-    of the rounds' probes; ``2 * macs`` FLOP at that bf16 rate is the roofline time."""
+    of the rounds' probes; ``2 * macs`` FLOP at that bf16 rate is the roofline time. Without fast bf16
+    (``bf16_probe`` False; None: :func:`bf16_supported`) there is no bf16 probe — an emulated 2048^3 bf16 product
+    takes tens of seconds on an AVX2 CPU — and the roofline is the fp32 rate."""
+    bf16_probe = bf16_supported() if bf16_probe is None else bf16_probe
     torch.manual_seed(seed)
     net = create_model("osfpi").eval()
     gen = torch.Generator().manual_seed(seed)
@@ -71,7 +80,7 @@ def inference(paths: list[str], runs: int, macs: int, seed: int = 0, rounds: int
     runners: dict[str, Any] = {}
     first_s: dict[str, float] = {}
     for path in paths:
-        if path == "compile" and not compiler_available():
+        if path in COMPILED_PATHS and not compiler_available():
             res[path] = {"skipped": "no C++ compiler"}
             continue
         t0 = time.perf_counter()
@@ -82,18 +91,22 @@ def inference(paths: list[str], runs: int, macs: int, seed: int = 0, rounds: int
             runners[path](uav, sat)
     per_round = max(1, -(-runs // rounds))
     times: dict[str, list[float]] = {p: [] for p in runners}
-    probes: dict[str, list[float]] = {"fp32": [], "bf16": []}
+    probes: dict[str, list[float]] = {"fp32": [], "bf16": []} if bf16_probe else {"fp32": []}
     for _ in range(rounds):
         for path, run in runners.items():
             times[path] += _time_ms(lambda: run(uav, sat), per_round, warmup=1)
         probes["fp32"].append(matmul_tflops(torch.float32, reps=2))
-        probes["bf16"].append(matmul_tflops(torch.bfloat16, reps=4))
-    bf16_tflops = float(np.median(probes["bf16"]))
-    roofline_ms = 2 * macs / (bf16_tflops * 1e12) * 1e3
+        if bf16_probe:
+            probes["bf16"].append(matmul_tflops(torch.bfloat16, reps=4))
+    dtype = "bf16" if bf16_probe else "fp32"
+    rate = float(np.median(probes[dtype]))
+    roofline_ms = 2 * macs / (rate * 1e12) * 1e3
     res["roofline"] = {
-        "fp32_tflops": round(float(np.median(probes["fp32"])), 3), "bf16_tflops": round(bf16_tflops, 3),
-        "bf16_tflops_range": [round(min(probes["bf16"]), 3), round(max(probes["bf16"]), 3)],
-        "osfpi_gmac": round(macs / 1e9, 3), "osfpi_bf16_roofline_ms": round(roofline_ms, 2)}
+        "fp32_tflops": round(float(np.median(probes["fp32"])), 3), "roofline_dtype": dtype,
+        "osfpi_gmac": round(macs / 1e9, 3), "osfpi_roofline_ms": round(roofline_ms, 2)}
+    if bf16_probe:
+        res["roofline"].update({"bf16_tflops": round(rate, 3), "osfpi_bf16_roofline_ms": round(roofline_ms, 2),
+                                "bf16_tflops_range": [round(min(probes["bf16"]), 3), round(max(probes["bf16"]), 3)]})
     ref_peaks = None
     for path, run in runners.items():
         ts = times[path]
@@ -202,15 +215,39 @@ def _op_row(ev: Any, frames: int) -> dict[str, Any]:
     return row
 
 
+def default_paths(caps: CpuCaps) -> list[str]:
+    """The paths worth timing on ``caps``: the bf16 family where bf16 is fast, else the float32 family (bf16 would be
+    emulated: many times slower, and never picked)."""
+    if caps.fast_bf16:
+        return ["fp32", "bf16", "bf16_cl", "compile"] + (["fp32_cl"] if caps.is_arm else [])
+    return ["fp32", "fp32_cl", "fp32_compile"]
+
+
+def auto_choice(seed: int = 0) -> dict[str, Any]:
+    """What ``auto`` resolves to on this machine for the published ``osfpi`` at 96/384: a fresh probe (an empty
+    cache folder, so nothing earlier decides it), compile candidates off as in the daemon's default."""
+    import tempfile
+
+    from model.path_select import choose_path
+
+    torch.manual_seed(seed)
+    net = create_model("osfpi").eval()
+    with tempfile.TemporaryDirectory(prefix="navsvc-bench-paths-") as tmp:
+        choice = choose_path(net, weights_id="bench-random", uav_px=96, sat_px=384, cache=Path(tmp))
+    return choice.as_dict()
+
+
 def run_all(threads: int, runs: int, paths: list[str], train: bool = True) -> dict[str, Any]:
     torch.set_num_threads(threads)
+    caps = this_cpu()
+    auto = auto_choice()
     cx = measure(create_model("osfpi"))
     inf = inference(paths, runs, cx.macs)  # every matrix product, attention and correlation in the MACs
     roofline = inf.pop("roofline")
     roofline["osfpi_layer_gmac"] = round(cx.layer_macs / 1e9, 3)
     out: dict[str, Any] = {
         "threads": threads, "torch": torch.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-        "roofline": roofline, "inference": inf,
+        "cpu": caps.as_dict(), "auto": auto, "roofline": roofline, "inference": inf,
     }
     if train:
         out["training"] = training()
@@ -221,7 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m model.bench", description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--runs", type=int, default=30)
-    p.add_argument("--paths", default=",".join(PATHS), help=f"comma-separated, of {', '.join(PATHS)}")
+    p.add_argument("--paths", help=f"comma-separated, of {', '.join(PATHS)} (default: the ones that make sense for "
+                                   f"this CPU: {','.join(default_paths(this_cpu()))})")
     p.add_argument("--no-train", action="store_true", help="skip the training-throughput measurement")
     p.add_argument("--json", help="also write the result here")
     p.add_argument("--profile", metavar="PATH", help="instead: where one path's time per frame goes, by operator group")
@@ -236,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         result = profile_path(args.profile, top=args.top)
         print(json.dumps({"path": args.profile, "threads": args.threads, "ms_per_frame": result}, indent=2))
         return 0
-    paths = [x for x in args.paths.split(",") if x]
+    paths = [x for x in args.paths.split(",") if x] if args.paths else default_paths(this_cpu())
     bad = [x for x in paths if x not in PATHS]
     if bad:
         p.error(f"unknown path(s) {', '.join(bad)}; known: {', '.join(PATHS)}")

@@ -58,13 +58,19 @@ def test_inference_measures_the_roofline_between_the_timed_rounds(monkeypatch):
     monkeypatch.setattr(bench, "make_runner", stub_runner)
     monkeypatch.setattr(bench, "matmul_tflops", fake_probe)
     monkeypatch.setattr(bench, "_time_ms", timed)
-    res = bench.inference(["fp32"], runs=3, macs=int(1.5e9), rounds=3)
+    res = bench.inference(["fp32"], runs=3, macs=int(1.5e9), rounds=3, bf16_probe=True)
     rf = res.pop("roofline")
     assert calls == ["paths", "torch.float32", "torch.bfloat16"] * 3
     assert rf["bf16_tflops"] == 3.0 and rf["bf16_tflops_range"] == [0.5, 9.0] and rf["fp32_tflops"] == 1.5
-    assert rf["osfpi_bf16_roofline_ms"] == 1.0  # 2 * 1.5 GMAC at 3 TFLOP/s
+    assert rf["osfpi_bf16_roofline_ms"] == rf["osfpi_roofline_ms"] == 1.0  # 2 * 1.5 GMAC at 3 TFLOP/s
     row = res["fp32"]
     assert row["runs"] == 3 and row["x_roofline"] == round(row["median_ms"] / 1.0, 2)
+    # without fast bf16: no bf16 probe (emulated, tens of seconds a product), the roofline at the fp32 rate
+    calls.clear()
+    rates = iter([1.0, 3.0, 2.0])
+    rf = bench.inference(["fp32"], runs=3, macs=int(1.5e9), rounds=3, bf16_probe=False)["roofline"]
+    assert calls == ["paths", "torch.float32"] * 3 and "bf16_tflops" not in rf
+    assert (rf["roofline_dtype"], rf["fp32_tflops"], rf["osfpi_roofline_ms"]) == ("fp32", 2.0, 1.5)
 
 
 def test_profile_lists_the_costliest_operators_with_their_shapes():
