@@ -47,13 +47,20 @@ class Progress:
     """Progress lines of one job of ``total`` items (``None``: unknown, no percentage or ETA)."""
 
     def __init__(self, label: str, total: int | None = None, unit: str = "items", *, every_s: float = 10.0,
-                 every_n: int | None = None, start: int = 0, stream: TextIO | None = None,
-                 clock: Callable[[], float] = time.monotonic):
+                 every_n: int | None = None, start: int = 0, start_fraction: float | None = None,
+                 stream: TextIO | None = None, clock: Callable[[], float] = time.monotonic):
         if not every_s > 0:
             raise ValueError(f"every_s must be > 0, got {every_s!r}")
         if every_n is not None and every_n < 1:
             raise ValueError(f"every_n must be >= 1, got {every_n!r}")
         self.label, self.total, self.unit, self.start = label, total, unit, start
+        # how far the job already was when this process took it up (a resumed run): the ETA extrapolates only the
+        # progress made since then
+        if start_fraction is None:
+            start_fraction = start / total if total else 0.0
+        if not 0.0 <= start_fraction <= 1.0:
+            raise ValueError(f"start_fraction must be in [0, 1], got {start_fraction!r}")
+        self.start_fraction = float(start_fraction)
         self.every_s, self.every_n = float(every_s), every_n
         self._stream = stream if stream is not None else sys.stderr
         self._clock = clock
@@ -75,7 +82,8 @@ class Progress:
 
     def text(self, done: int, detail: str = "", fraction: float | None = None, final: bool = False) -> str:
         """The progress line for ``done`` items: rate over those done since the start, ETA from the remaining items
-        or, given, from ``fraction`` (the job's own measure of how far it is, 0..1, e.g. a wall-time schedule)."""
+        or, given, from ``fraction`` (the job's own measure of how far it is, 0..1, e.g. a wall-time schedule); a resumed
+        job's ETA comes from the progress made since ``start_fraction``."""
         elapsed = self._clock() - self._t0
         rate = (done - self.start) / elapsed if elapsed > 0 else 0.0
         if fraction is None and self.total:
@@ -88,7 +96,8 @@ class Progress:
         if final or (fraction is not None and fraction >= 1):
             parts.append(f"took {format_duration(elapsed)}")
         elif fraction is not None:
-            parts.append(f"ETA {format_duration(elapsed * (1 - fraction) / fraction) if fraction > 0 else '?'}")
+            made = fraction - self.start_fraction
+            parts.append(f"ETA {format_duration(elapsed * (1 - fraction) / made) if made > 0 else '?'}")
         else:
             parts.append(f"{format_duration(elapsed)} so far")
         return ", ".join(parts)

@@ -306,7 +306,7 @@ class Trainer:
         last_ckpt = time.monotonic()
         window_t, window_n = time.monotonic(), 0
         bar = Progress(f"train {c.arch}", None if c.minutes else min(c.steps, c.max_steps or c.steps), "steps",
-                       start=self.step)
+                       start=self.step, start_fraction=self.progress())
         detail = ""
         try:
             while not self.done():

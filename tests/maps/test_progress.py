@@ -128,3 +128,17 @@ def test_map_build_reports_its_progress(tmp_path, caplog, capsys):
     assert main(["map", "build", "--out", str(tmp_path / "m.tif"), "--inputs", str(a)]) == 0
     lines = [r.getMessage() for r in caplog.records if r.name == "maps.progress"]
     assert lines and lines[-1].startswith("map build m.tif: ") and " MB, " in lines[-1] and "took" in lines[-1]
+
+
+def test_a_resumed_job_extrapolates_only_the_progress_made_since_it_was_taken_up(info):
+    # a training run resumed at step 2200 of 25000 doing 1 step/s: at step 2300, 22700 steps left -> 6 h 18 min, not the
+    # (elapsed x remaining / fraction) a whole-run fraction would give
+    clock, stream = Clock(), io.StringIO()
+    p = Progress("train", 25000, "steps", every_s=10, start=2200, start_fraction=2200 / 25000, stream=stream,
+                 clock=clock)
+    clock.t += 100.0
+    line = p.text(2300, fraction=2300 / 25000)
+    assert line.endswith("1.00 steps/s, ETA 6 h 18 min")
+    assert Progress("x", 100, start=20).start_fraction == pytest.approx(0.2)  # from the count when not given
+    with pytest.raises(ValueError, match="start_fraction"):
+        Progress("x", 100, start_fraction=1.5)
