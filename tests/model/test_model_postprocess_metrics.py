@@ -72,3 +72,20 @@ def test_border_bias_of_the_hanning_filter_is_small():
         found[row] = postprocess(logits, None, filter_size=33).peak_rc[0].tolist()
     assert found[8] == [8, 50] and found[40] == [40, 50]
     assert all(abs(found[r][0] - r) <= 4 and found[r][1] == 50 for r in (0, 3))
+
+
+@pytest.mark.parametrize("size", [1, 5, 33])
+def test_separable_hanning_filter_equals_the_2d_kernel_convolution(size):
+    import torch.nn.functional as F
+
+    from model.losses import hanning_window
+    from model.postprocess import hanning_filter
+
+    g = torch.Generator().manual_seed(size)
+    heat = torch.rand(2, 61, 47, generator=g)
+    k = hanning_window(size).float()
+    k = (k / k.sum()).view(1, 1, size, size)
+    ref = F.conv2d(heat.unsqueeze(1), k, padding=size // 2).squeeze(1)
+    out = hanning_filter(heat, size)
+    assert out.shape == heat.shape
+    assert torch.allclose(out, ref, atol=1e-6, rtol=1e-5)
