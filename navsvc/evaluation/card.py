@@ -5,7 +5,7 @@
   weights (steps, samples seen, training seconds), ``metrics.csv`` (throughput); a campaign snapshot folder
   (:mod:`model.campaign`, ``snapshot.pt`` instead of ``last.pt``) works as a run folder too;
 - the eval JSONs: one per (dataset, localizer); OS-FPI JSONs carry both the offset and no-offset variants.
-It writes markdown with the results side by side, the goal/floor checks of issue 4 and the default-localizer
+It writes markdown with the results side by side, the goal/floor checks (:mod:`.floor`) and the default-localizer
 decision (``osfpi`` only if it beats ``ncc`` and ``sift`` in RDS on the hard set), plus ``learning_curve.png``
 beside the card. The training-campaign sections (``--campaign``) and "Levers tried" (``--levers``) come from
 :mod:`.campaign_card`.
@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from .floor import floor_lines, goal_lines, osfpi_entry
 from .report import MA_KEYS, METRIC_HEADER, markdown_table, metric_cells, variant_label
 from .ul14_eval import EvalError
 
@@ -31,10 +32,6 @@ from .ul14_eval import EvalError
 #: (the project notes on training feasibility)
 REF_ALWAYS_CENTRE_RDS = 14.7
 REF_UNIFORM_RANDOM_RDS = 9.4
-#: the paper's UL14 level (goal) and the floor of issue 4
-GOAL = {"rds": 76.0, "ma5": 44.0, "ma10": 72.0}
-FLOOR_HARD_RDS = 50.0
-FLOOR_REAL_MEDIAN_M = 10.0
 CLASSICAL = ("ncc", "sift")
 
 
@@ -69,13 +66,7 @@ def entries(evals: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[str, An
     return out
 
 
-def _osfpi_entry(ds: dict[str, dict[str, Any]]) -> tuple[str, dict[str, Any]] | None:
-    """The osfpi configuration ``navsvc run`` uses (with the offset refinement), else any osfpi column."""
-    cands = [(k, e) for k, e in ds.items() if e["localizer"] == "osfpi"]
-    for k, e in cands:
-        if e["variant"] == "offset":
-            return k, e
-    return cands[0] if cands else None
+_osfpi_entry = osfpi_entry
 
 
 def _classical_entries(ds: dict[str, dict[str, Any]]) -> list[tuple[str, dict[str, Any]]]:
@@ -350,38 +341,12 @@ def build_card(evals: Sequence[dict[str, Any]], train_run: str | Path, *, weight
 
     # goal / floor and the decision
     L += ["## Against the goal and the floor", ""]
-    L += _goal_lines(table, hard, real)
+    L += goal_lines(table, hard) + floor_lines(table, real)
     L += ["", "## Default localizer", ""]
     L += _decision_lines(table, hard)
     L += _loss_lines(table)
     L.append("")
     return "\n".join(L)
-
-
-def _goal_lines(table, hard, real) -> list[str]:
-    out = []
-    oe = _osfpi_entry(table[hard]) if hard else None
-    if oe is None:
-        out.append("- hard set: osfpi not evaluated (no eval JSON of a hard-profile dataset)")
-    else:
-        m = oe[1]["metrics"]
-        checks = [("RDS", m["rds"], GOAL["rds"]), ("MA@5", m["ma"]["5"], GOAL["ma5"]),
-                  ("MA@10", m["ma"]["10"], GOAL["ma10"])]
-        met = all(v is not None and v >= g for _, v, g in checks)
-        out.append(f"- goal (the paper's UL14 level) on {hard}: "
-                   + ", ".join(f"{n} {_fmt(v)} (≥ {g:g})" for n, v, g in checks)
-                   + f" — **{'met' if met else 'not met'}**")
-        ok = m["rds"] is not None and m["rds"] >= FLOOR_HARD_RDS
-        out.append(f"- floor on {hard}: RDS {_fmt(m['rds'])} (≥ {FLOOR_HARD_RDS:g}) — **{'met' if ok else 'not met'}**")
-    re = _osfpi_entry(table[real]) if real else None
-    if re is None:
-        out.append("- floor on the real photos: osfpi not evaluated (no eval JSON of a real-photo dataset)")
-    else:
-        med = re[1]["metrics"]["median_m"]
-        ok = med is not None and med <= FLOOR_REAL_MEDIAN_M
-        out.append(f"- floor on {real}: median error {_fmt(med)} m (≤ {FLOOR_REAL_MEDIAN_M:g} m) — "
-                   f"**{'met' if ok else 'not met'}**")
-    return out
 
 
 def default_localizer(table: dict[str, dict[str, dict[str, Any]]], hard: str | None) -> tuple[str | None, str]:

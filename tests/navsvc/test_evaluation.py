@@ -214,6 +214,10 @@ def test_card_renders_from_fake_evals(tmp_path):
     assert "picks **`ncc`**" in text and "20.0 points behind" in text
     assert "RDS 14.7" in text and "RDS 9.4" in text and "1,600" in text
     assert "floor on seneca" in text and (out.parent / "learning_curve.png").is_file()
+    # the floor: osfpi against ncc per set, the real-photo set's median error too
+    lines = {ln.split(" (")[0]: ln for ln in text.splitlines() if ln.startswith("- floor on ")}
+    assert "**met**" in lines["- floor on seneca"] and "median error" in lines["- floor on seneca"]
+    assert "**not met**" in lines["- floor on susch_hard"] and "vs `ncc`" in lines["- floor on susch_hard"]
     # osfpi better than both classical on the hard set -> osfpi
     table = entries([fake_eval("osfpi", "x_hard", [90, 80], ("offset", "no_offset")),
                      fake_eval("ncc", "x_hard", [60, 50]), fake_eval("sift", "x_hard", [20, 10])])
