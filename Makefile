@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 REPORT_DIR ?= reports/demo
 
-.PHONY: demo test bench setup clean readme-demo suite wrong-maps calibration
+.PHONY: demo test bench setup clean readme-demo suite wrong-maps calibration closed-loop
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -42,6 +42,15 @@ calibration: $(STAMP)
 	$(PY) -m sim.calibration --calibrate data/seneca $(if $(wildcard $(SHARED_MAPS)),--calibrate synthetic:$(SHARED_MAPS)/train) \
 		$(if $(wildcard $(SHARED_FLIGHTS)),--check $(SHARED_FLIGHTS)) $(if $(wildcard $(SHARED_MAPS)),--check synthetic:$(SHARED_MAPS)/val) \
 		--json reports/calibration.json
+
+CLOSED_LOOP_DIR ?= reports/closed_loop
+DENSE_ONLY ?=
+
+# dense closed-loop flights (issue 21): every map x 2 and 5 Hz x lawn-mower and transit, 10 min each, all stacks;
+# DENSE_ONLY="--only 'swiss_*-transit-2hz'" flies a subset; writes dense.json and the table in docs/autopilots.md
+closed-loop: $(STAMP)
+	$(PY) -m sim.dense_flights data/seneca/ortho_0p30m.tif $(if $(wildcard $(SHARED_MAPS)),$(SHARED_MAPS)/train $(SHARED_MAPS)/val) \
+		--json $(CLOSED_LOOP_DIR)/dense.json --resume --page docs/autopilots.md $(DENSE_ONLY)
 
 readme-demo: $(STAMP)
 	$(PY) -m sim.readme_table README.md $(REPORT_DIR)/ncc/report.json $(REPORT_DIR)/sift/report.json

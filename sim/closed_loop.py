@@ -24,6 +24,11 @@ measured velocity (one drift realisation):
   while its covariance, and with it the gate, grows.
 - ``dead_reckoning``: the same measured velocity integrated with no correction.
 
+The navsvc estimate's DRMS sigma (``sqrt(2 P_pos)``) is the emulated EKF's reported accuracy
+(``position_sigma_m`` per frame, ``position_sigma_max_m``), and ArduCopter's EKF failsafe is evaluated over the
+filter (:mod:`sim.ekf_failsafe`: true 7 s + 1 s after the last fused fix; ``ekf_failsafe`` per frame and its first
+time in the summary).
+
 The drift is the horizontal distance (local ENU metres, :class:`maps.LocalFrame` at the first frame) from the truth,
 sampled at every integration step and after each fused fix; the report's ``closed_loop`` block gives the max drift,
 the time it happened at (``max_drift_t_s``) and the final drift of each estimate, whether it stayed within
@@ -45,6 +50,7 @@ import numpy as np
 
 from maps import LocalFrame
 
+from .ekf_failsafe import CopterEkfFailsafe
 from .errors import SimConfigError
 from .sequence import SequenceItem
 
@@ -109,9 +115,16 @@ class ClosedLoop:
         self.P = np.diag([config.init_sigma_m ** 2 / 2.0, config.bias_mps ** 2 / 2.0])
         self.fixes_used = 0
         self.fixes_gated = 0
+        self.ekf = CopterEkfFailsafe(self._t)  # ArduCopter's EKF failsafe over this filter (sim.ekf_failsafe)
+        self._sigma_max = self.position_sigma_m
         self._frame_fix: str | None = None
         self._max = {"navsvc": (0.0, self._t), "dead_reckoning": (0.0, self._t)}
         self.samples: list[dict] = []
+
+    @property
+    def position_sigma_m(self) -> float:
+        """The emulated EKF's reported horizontal accuracy: DRMS 1-sigma of the navsvc estimate, m."""
+        return math.sqrt(2.0 * max(float(self.P[0, 0]), 0.0))
 
     @property
     def var_m2(self) -> float:
@@ -159,6 +172,8 @@ class ClosedLoop:
             self.P = f @ self.P @ f.T + q
             self._t += dt
             self._note(self._t)
+            self.ekf.advance(self._t)
+        self._sigma_max = max(self._sigma_max, self.position_sigma_m)
         return self.latlon()
 
     def latlon(self) -> tuple[float, float]:
@@ -176,6 +191,7 @@ class ClosedLoop:
         r = sigma_m ** 2 / 2.0
         s = self.P[0, 0] + r  # innovation variance per axis
         ratio = float(innov @ innov) / (self.config.pos_gate_sigma ** 2 * 2.0 * s)
+        self.ekf.tested(ratio)
         if ratio >= 1.0:
             self.fixes_gated += 1
             self._frame_fix = "gated"
@@ -188,6 +204,7 @@ class ClosedLoop:
         self.P = self.P - np.outer(gain, self.P[0, :])
         self.P = (self.P + self.P.T) / 2.0
         self.fixes_used += 1
+        self.ekf.fused(self._t)
         self._frame_fix = "used"
         self._note(self._t)
         return True
@@ -196,7 +213,8 @@ class ClosedLoop:
         """Keep the current drifts (after the frame's correction, if any) as one per-frame sample."""
         truth, _ = self._truth_at(self._t)
         self.samples.append({"t_s": self._t, "navsvc_m": float(np.hypot(*(self.nav - truth))),
-                             "dead_reckoning_m": float(np.hypot(*(self.dr - truth))), "fix": self._frame_fix})
+                             "dead_reckoning_m": float(np.hypot(*(self.dr - truth))), "fix": self._frame_fix,
+                             "position_sigma_m": self.position_sigma_m, "ekf_failsafe": self.ekf.failsafe})
         self._frame_fix = None
 
     def summary(self) -> dict:
@@ -208,7 +226,10 @@ class ClosedLoop:
                      "filter": {"velocity_error_estimate_mps": [float(v) for v in self.bias_est],
                                 "velocity_error_true_mps": [float(v) for v in self.velocity_error_mps],
                                 "position_sigma_m": math.sqrt(2.0 * max(self.P[0, 0], 0.0)),
-                                "velocity_error_sigma_mps": math.sqrt(max(self.P[1, 1], 0.0))}}
+                                "velocity_error_sigma_mps": math.sqrt(max(self.P[1, 1], 0.0))},
+                     "position_sigma_max_m": self._sigma_max,
+                     "ekf_failsafe": {"first_t_s": self.ekf.first_failsafe_t_s,
+                                      "frames": sum(1 for x in self.samples if x["ekf_failsafe"])}}
         for name, est in (("navsvc", self.nav), ("dead_reckoning", self.dr)):
             final = float(np.hypot(*(est - truth)))
             peak, t_peak = self._max[name]

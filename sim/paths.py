@@ -98,12 +98,8 @@ def box_lawnmower(south_deg: float, west_deg: float, north_deg: float, east_deg:
     return [tuple(float(v) for v in frame.to_latlon(e, n)) for e, n in enu]
 
 
-def map_lawnmower(mosaic: Mosaic, spacing_m: float, margin_m: float,
-                  grid_px: int = VALID_GRID_PX) -> list[tuple[float, float]]:
-    """East-west lines ``spacing_m`` apart over the map's valid area, kept ``margin_m`` inside it (so a frame
-    centred anywhere on them sees only map data), each line the longest valid run of its row, as waypoints."""
-    if not (math.isfinite(spacing_m) and spacing_m > 0):
-        raise SimConfigError(f"lawn-mower line spacing must be > 0 m, got {spacing_m!r}")
+def _eroded_valid(mosaic: Mosaic, margin_m: float, grid_px: int):
+    """The map's valid area on a north-up grid of ``grid_px`` px, eroded by ``margin_m``: (window, valid, m/px)."""
     w, s, e, n = mosaic.bounds_enu_m
     side_m = 1.02 * max(e - w, n - s)
     lat_c, lon_c = (float(v) for v in mosaic.frame.to_latlon((w + e) / 2, (s + n) / 2))
@@ -114,15 +110,31 @@ def map_lawnmower(mosaic: Mosaic, spacing_m: float, margin_m: float,
     if radius > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
         valid = cv2.erode(valid, kernel, borderValue=0)
+    return window, valid, gsd
+
+
+def _longest_run(line: np.ndarray) -> np.ndarray:
+    cols = np.flatnonzero(line)
+    if cols.size == 0:
+        return cols
+    runs = np.split(cols, np.flatnonzero(np.diff(cols) > 1) + 1)
+    return max(runs, key=len)
+
+
+def map_lawnmower(mosaic: Mosaic, spacing_m: float, margin_m: float,
+                  grid_px: int = VALID_GRID_PX) -> list[tuple[float, float]]:
+    """East-west lines ``spacing_m`` apart over the map's valid area, kept ``margin_m`` inside it (so a frame
+    centred anywhere on them sees only map data), each line the longest valid run of its row, as waypoints."""
+    if not (math.isfinite(spacing_m) and spacing_m > 0):
+        raise SimConfigError(f"lawn-mower line spacing must be > 0 m, got {spacing_m!r}")
+    window, valid, gsd = _eroded_valid(mosaic, margin_m, grid_px)
     rows = np.flatnonzero(valid.any(axis=1))
     if rows.size == 0:
         raise SimConfigError(f"{mosaic.label}: no valid area left {margin_m:.0f} m inside the map for a lawn-mower")
     step = max(1, int(round(spacing_m / gsd)))
     lines = []
     for r in range(int(rows[0]), int(rows[-1]) + 1, step):
-        cols = np.flatnonzero(valid[r])
-        runs = np.split(cols, np.flatnonzero(np.diff(cols) > 1) + 1)
-        best = max(runs, key=len)
+        best = _longest_run(valid[r])
         if len(best) >= 2:
             lines.append((r, int(best[0]), int(best[-1])))
     if not lines:
@@ -133,3 +145,43 @@ def map_lawnmower(mosaic: Mosaic, spacing_m: float, margin_m: float,
         for row, col in ends if i % 2 == 0 else ends[::-1]:
             points.append(window.pixel_to_latlon(row, col))
     return points
+
+
+def map_transit(mosaic: Mosaic, margin_m: float, grid_px: int = VALID_GRID_PX) -> list[tuple[float, float]]:
+    """A straight line across the map's valid area, ``margin_m`` inside it: the longest valid run of the middle
+    row (west to east) or, on a map taller than wide, of the middle column (north to south); two waypoints."""
+    window, valid, _ = _eroded_valid(mosaic, margin_m, grid_px)
+    rows, cols = np.flatnonzero(valid.any(axis=1)), np.flatnonzero(valid.any(axis=0))
+    if rows.size == 0:
+        raise SimConfigError(f"{mosaic.label}: no valid area left {margin_m:.0f} m inside the map for a transit")
+    if rows[-1] - rows[0] > cols[-1] - cols[0]:  # taller than wide: north to south along the middle column
+        c = int((cols[0] + cols[-1]) // 2)
+        run = _longest_run(valid[:, c])
+        ends = [(run[0] + 0.5, c + 0.5), (run[-1] + 0.5, c + 0.5)] if len(run) >= 2 else []
+    else:
+        r = int((rows[0] + rows[-1]) // 2)
+        run = _longest_run(valid[r])
+        ends = [(r + 0.5, run[0] + 0.5), (r + 0.5, run[-1] + 0.5)] if len(run) >= 2 else []
+    if not ends:
+        raise SimConfigError(f"{mosaic.label}: the valid area {margin_m:.0f} m inside the map is too narrow")
+    return [window.pixel_to_latlon(row, col) for row, col in ends]
+
+
+def path_length_m(waypoints: Sequence[tuple[float, float]]) -> float:
+    """Geodesic length of the path through ``waypoints`` ((lat, lon)), metres."""
+    return float(sum(_GEOD.inv(a[1], a[0], b[1], b[0])[2] for a, b in zip(waypoints, waypoints[1:])))
+
+
+def repeat_path(waypoints: Sequence[tuple[float, float]], min_length_m: float) -> list[tuple[float, float]]:
+    """The path flown forth and back (turning at its ends: the map's edge) until it is at least ``min_length_m``
+    long; the waypoints unchanged if they already are."""
+    once = path_length_m(waypoints)
+    if once <= 0:
+        raise SimConfigError(f"a path to repeat must have a length, got {len(waypoints)} waypoint(s) of 0 m")
+    out = [tuple(p) for p in waypoints]
+    forward = False
+    while path_length_m(out) < min_length_m:
+        leg = list(waypoints) if forward else list(waypoints)[::-1]
+        out += [tuple(p) for p in leg[1:]]
+        forward = not forward
+    return out

@@ -23,7 +23,9 @@ Two counts per run: ``fixes`` = frames whose message claims a fix (fix_type >= 3
 ``error_m`` / ``within_m`` / CEP..., and ``accepted_fixes`` = those the emulated autopilot accepted under its flight
 stack's rules (:mod:`sim.acceptance`), scored in ``accepted_error_m`` / ``accepted_within_m``; ``rejected`` counts
 the refused fixes by reason. The track state after each frame is read from the daemon (``estimator.state``) while
-it waits for the next frame, for ``lock_losses``. ``closed_loop``: see :mod:`sim.closed_loop`.
+it waits for the next frame, for ``lock_losses``. ``closed_loop``: see :mod:`sim.closed_loop`. ``stacks``
+(:class:`sim.stacks.StackSpec`): further flight stacks judging the same run (the daemon also sends their outputs),
+each with its own closed loop (``closed_loop``'s config, or the default), in the report's ``stacks`` block.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ from .closed_loop import ClosedLoop, ClosedLoopConfig
 from .errors import SequenceError, SimConfigError
 from .scoring import FrameObservation, ReplayReport, frame_result, score
 from .sequence import Sequence, SequenceItem
+from .stacks import StackPanel, StackSpec
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +118,7 @@ def progress_detail(observations: list[FrameObservation]) -> str:
 def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfov_deg: float | None = None,
            config: NavConfig | None = None, autopilot: str = "ardupilot",
            autopilot_params: dict[str, float] | None = None, output: str | None = "gps_input", realtime: bool = False,
-           closed_loop: ClosedLoopConfig | None = None) -> ReplayReport:
+           closed_loop: ClosedLoopConfig | None = None, stacks: tuple[StackSpec, ...] = ()) -> ReplayReport:
     """Run ``sequence`` over the map at ``map_path`` and score it; the emulator applies ``autopilot``'s acceptance
     rules with :func:`output_params` and then ``autopilot_params`` over its defaults; ``output`` None: the
     stack's recommended output (:data:`RECOMMENDED_OUTPUT`; ``navsvc replay`` without ``--output``). The library
@@ -134,15 +137,19 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
     base = config or NavConfig()
     items = list(sequence)
     loop = ClosedLoop(closed_loop, items) if closed_loop is not None else None
+    panel = StackPanel(stacks, items, closed_loop or ClosedLoopConfig(), output_params) if stacks else None
+    outputs = list(dict.fromkeys([output] + (panel.outputs if panel is not None else [])))
     mosaic = Mosaic(map_path, in_memory_mb=base.map.in_memory_mb)
     with mosaic, AutopilotEmulator("udpin:127.0.0.1:0", flavour=autopilot, params=params) as emulator:
+        if panel is not None:
+            panel.attach(emulator)
         cfg = dataclasses.replace(
             base,
             link=dataclasses.replace(base.link, address=f"udpout:127.0.0.1:{emulator.port}"),
             localizer=LocalizerConfig(name=localizer, options=dict(base.localizer.options)
                                       if base.localizer.name == localizer else {}),
             estimator=dataclasses.replace(base.estimator, hfov_deg=float(hfov)),
-            outputs=dataclasses.replace(base.outputs, enabled=[output]))
+            outputs=dataclasses.replace(base.outputs, enabled=outputs))
         loc = create_localizer(cfg.localizer.name, **cfg.localizer.options)
         feed = FrameFeed()
         link = MavlinkConnection.open(cfg.link.address, system_id=cfg.link.system_id,
@@ -152,7 +159,7 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
             worker = threading.Thread(target=daemon.run, name="navsvc-daemon", daemon=True)
             worker.start()
             emulator.wait_for_companion(timeout_s=5.0)
-            matcher = _Matcher(output, daemon, emulator)
+            matchers = {name: _Matcher(name, daemon, emulator) for name in outputs}
             observations: list[FrameObservation] = []
             # a line every 8 s after a frame: within 10 s even at 2 s a frame (sift on 2 loaded cores: 1.5 s)
             progress = Progress(f"replay {sequence.name} ({localizer})", len(items), "frames", every_s=8.0)
@@ -166,6 +173,10 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
                 t_boot_us = BOOT_OFFSET_US + item.t_us
                 gnss = (item.truth_lat_deg, item.truth_lon_deg) if item.index == items[0].index else None
                 nav = loop.advance(item) if loop is not None else None
+                if panel is not None:
+                    if gnss is not None:
+                        panel.note_real_gnss(t_boot_us)
+                    panel.advance(item)
                 emulator.send_state(t_boot_us, item.yaw_deg, item.alt_agl_m, item.alt_msl_m, gnss,
                                     roll_deg=item.roll_deg, pitch_deg=item.pitch_deg, position_latlon=nav)
                 try:
@@ -176,6 +187,8 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
                     observations.append(_observe(item, None, str(daemon.estimator.state), None, readable=False))
                     if loop is not None:
                         loop.record()
+                    if panel is not None:
+                        panel.record_only()
                     continue
                 sent_before = daemon.stats.fixes_sent
                 start = emulator.position_count()
@@ -183,7 +196,11 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
                 done = feed.push(Frame(image, t_boot_us, clock="autopilot", name=item.image_path.name), wait=True)
                 state = str(daemon.estimator.state) if done else None
                 risk = float(daemon.estimator.integrity.risk) if done else None
-                msg = matcher.find(t_boot_us, start) if daemon.stats.fixes_sent > sent_before else None
+                fixed = daemon.stats.fixes_sent > sent_before
+                msg = matchers[output].find(t_boot_us, start) if fixed else None
+                if panel is not None:
+                    panel.on_frame({name: (msg if name == output else matchers[name].find(t_boot_us, start))
+                                    if fixed else None for name in outputs})
                 obs = dataclasses.replace(_observe(item, t_push, state, msg), integrity_risk=risk)
                 observations.append(obs)
                 if loop is not None:
@@ -201,4 +218,5 @@ def replay(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", hfo
     return score(observations, sequence=sequence.name, map=str(map_path), localizer=localizer,
                  daemon_errors=daemon.stats.errors, fps=processed / wall_s if wall_s > 0 else 0.0, wall_s=wall_s,
                  autopilot=autopilot, output=output, autopilot_params=params, realtime=realtime,
-                 closed_loop=loop.summary() if loop is not None else None)
+                 closed_loop=loop.summary() if loop is not None else None,
+                 stacks=panel.summary() if panel is not None else None)

@@ -101,6 +101,7 @@ class ReplayReport:
     latency_ms: dict = field(default_factory=dict)
     rds_mean: float | None = None
     closed_loop: dict | None = None
+    stacks: dict | None = None  # further stacks judging the same run (sim.stacks.StackPanel.summary)
     plots: dict = field(default_factory=dict)
     per_frame: list[FrameResult] = field(default_factory=list)
 

@@ -17,7 +17,10 @@ what navsvc localizes: the vehicle position when level, else ``alt_agl_m x (d_fw
 (geodesic, ``d = R_body (0, 0, 1)``). :attr:`SyntheticSequence.frames` also keeps the vehicle position and attitude.
 
 Image effects, in order: Gaussian blur (``blur_sigma_px``), exposure gain, per-channel colour offset (RGB, 0..255
-units), Gaussian pixel noise. Roll / pitch noise and pixel noise are drawn from ``seed``.
+units), Gaussian pixel noise. Roll / pitch noise and pixel noise are drawn from ``seed``. ``appearance``
+(:class:`sim.appearance.Appearance`) adds the training pairs' changes: the frames are rendered from the flight day's
+ground (the map under the flight with a time-gap profile applied once, a GeoTIFF in ``cache_dir``) and each frame
+gets a camera shift profile; the daemon still localizes on the unchanged map.
 
 Yaw (``YawSpec``): ``along_track`` (the path's track), ``fixed`` (``yaw_deg``), or ``steps``: a heading change of
 ``step_deg`` at every frame, ``yaw_i = yaw_deg + i x step_deg``.
@@ -42,6 +45,7 @@ from pyproj import Geod
 
 from maps import Mosaic
 
+from .appearance import Appearance, flight_ground
 from .errors import SimConfigError
 from .paths import box_lawnmower, map_lawnmower, sample_path
 from .sequence import Sequence, SequenceItem
@@ -132,6 +136,8 @@ class SyntheticFlight:
     effects: ImageEffects = field(default_factory=ImageEffects)
     ground_alt_msl_m: float | None = None
     seed: int = 0
+    appearance: Appearance | None = None
+    frame_ext: str = ".png"  # ".bmp" writes faster (long flights), ".png" smaller
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.alt_agl_m) and self.alt_agl_m > 0):
@@ -218,7 +224,9 @@ class SyntheticSequence(Sequence):
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         with Mosaic(self.map_path) as mosaic:
             self.waypoints = self._waypoints(mosaic)
-            self.frames = tuple(self._render_all(mosaic))
+        self.ground_path = self._ground()
+        with Mosaic(self.ground_path) as ground:
+            self.frames = tuple(self._render_all(ground))
         self._items = [f.item for f in self.frames]
         low = [f.item.index for f in self.frames if f.valid_fraction < 0.99]
         if low:
@@ -235,17 +243,33 @@ class SyntheticSequence(Sequence):
         tilt_m = fl.alt_agl_m * math.tan(math.radians(3.0 * fl.tilt_sigma_deg))
         return map_lawnmower(mosaic, spacing, margin_m=math.hypot(gw, gh) / 2.0 + tilt_m)
 
+    def _ground(self) -> Path:
+        """The raster the frames are rendered from: the map, or the flight day's ground under the path."""
+        app = self.flight.appearance
+        if app is None or app.time_gap is None:
+            return self.map_path
+        lats = [p[0] for p in self.waypoints]
+        lons = [p[1] for p in self.waypoints]
+        gw, gh = self.flight.footprint_m()
+        margin = math.hypot(gw, gh) + self.flight.alt_agl_m * math.tan(math.radians(3.0 * self.flight.tilt_sigma_deg))
+        return flight_ground(self.map_path, (min(lats), min(lons), max(lats), max(lons)), app,
+                             self.cache_dir / "flight_ground.tif", margin_m=margin)
+
     def _render_all(self, mosaic: Mosaic) -> Iterator[SyntheticFrame]:
         fl = self.flight
         rng = np.random.default_rng(fl.seed)
+        app_rng = np.random.default_rng([fl.seed, 1])  # the camera shift's own stream: the path draws stay as before
         for i, s in enumerate(sample_path(self.waypoints, fl.speed_mps, fl.frame_rate_hz, fl.n_frames)):
             yaw = fl.yaw.at(i, s.track_deg)
             roll, pitch = (float(v) for v in rng.normal(0.0, fl.tilt_sigma_deg, 2)) if fl.tilt_sigma_deg > 0 \
                 else (0.0, 0.0)
             image, valid = render_frame(mosaic, s.lat_deg, s.lon_deg, yaw, fl.alt_agl_m, fl.camera, roll, pitch)
             image = fl.effects.apply(image, rng)
-            path = self.cache_dir / f"frame_{i:05d}.png"
-            if not cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
+            if fl.appearance is not None:
+                image = fl.appearance.shift_frame(image, app_rng)
+            path = self.cache_dir / f"frame_{i:05d}{fl.frame_ext}"
+            if not cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR),
+                               [cv2.IMWRITE_PNG_COMPRESSION, 1] if path.suffix == ".png" else []):
                 raise SimConfigError(f"{path}: cannot write the synthetic frame")
             t_lat, t_lon = axis_ground_point(s.lat_deg, s.lon_deg, yaw, fl.alt_agl_m, roll, pitch)
             msl = None if fl.ground_alt_msl_m is None else fl.ground_alt_msl_m + fl.alt_agl_m
