@@ -43,14 +43,15 @@ calibration: $(STAMP)
 		$(if $(wildcard $(SHARED_FLIGHTS)),--check $(SHARED_FLIGHTS)) $(if $(wildcard $(SHARED_MAPS)),--check synthetic:$(SHARED_MAPS)/val) \
 		--json reports/calibration.json
 
-CLOSED_LOOP_DIR ?= reports/closed_loop
+DENSE_JSON ?= docs/dense_flights.json
 DENSE_ONLY ?=
 
 # dense closed-loop flights (issue 21): every map x 2 and 5 Hz x lawn-mower and transit, 10 min each, all stacks;
-# DENSE_ONLY="--only 'swiss_*-transit-2hz'" flies a subset; writes dense.json and the table in docs/autopilots.md
+# DENSE_ONLY="--only 'swiss_*-transit-2hz'" flies a subset; the results are kept in docs/dense_flights.json (committed,
+# so a later session on another machine resumes the matrix where this one stopped) and the table in docs/autopilots.md
 closed-loop: $(STAMP)
 	$(PY) -m sim.dense_flights data/seneca/ortho_0p30m.tif $(if $(wildcard $(SHARED_MAPS)),$(SHARED_MAPS)/train $(SHARED_MAPS)/val) \
-		--json $(CLOSED_LOOP_DIR)/dense.json --resume --page docs/autopilots.md $(DENSE_ONLY)
+		--json $(DENSE_JSON) --resume --page docs/autopilots.md $(DENSE_ONLY)
 
 readme-demo: $(STAMP)
 	$(PY) -m sim.readme_table README.md $(REPORT_DIR)/ncc/report.json $(REPORT_DIR)/sift/report.json

@@ -226,7 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="fly only the flights whose name (MAPSTEM-PATTERN-RATEhz) matches (repeatable): a subset")
     ap.add_argument("--duration-s", type=float, default=600.0, help="flight length, s (default 600)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--json", default="reports/closed_loop/dense.json", help="results (default %(default)s)")
+    ap.add_argument("--json", default="docs/dense_flights.json", help="results (default %(default)s)")
     ap.add_argument("--resume", action="store_true", help="keep the flights already in --json, fly the rest")
     ap.add_argument("--page", help="fill this page's DENSE-FLIGHTS block with the table (docs/autopilots.md)")
     args = ap.parse_args(argv)
