@@ -229,6 +229,9 @@ class TrackIntegrity:
         self.init_offset_risk = float(init_offset_risk)
         self.last_w = 0.0  # the chance that the last accepted fix was a false match (for the reported covariance)
         self.last_lr = 1.0  # its likelihood ratio L (false / true)
+        #: the calibrated windows the last accepted or jumped-to fix's false-match rate was priced as (1: a gated fix;
+        #: a re-acquisition: :meth:`navsvc.evidence.EvidenceFeed.search_count`), for the calibration to price it alike
+        self.last_windows = 1
         self.restart()
 
     @property
@@ -282,6 +285,7 @@ class TrackIntegrity:
         """The track was restarted at the most confident fix of a wide search over ``n_windows`` windows (no gate;
         ``fix.placement_m2`` the placements of all of them)."""
         self.last_lr = self.fix_lr(fix)
+        self.last_windows = max(1, int(n_windows))
         self.last_w = false_match_weight(self._jump_rate(n_windows), self.last_lr)
         self.track_risk = self.last_w
         self.after_miss = False
@@ -295,6 +299,7 @@ class TrackIntegrity:
         self.track_risk = _bayes(self.track_risk, lr)
         self.map_risk = _bayes(self.map_risk, lr)
         self.last_lr = L
+        self.last_windows = 1
         self.last_w = lam * false_match_weight(self._false_rate(), L)
         self.track_risk = self.track_risk + (1.0 - self.track_risk) * self.last_w
         self.after_miss = False

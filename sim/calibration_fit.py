@@ -129,8 +129,9 @@ SHRINK_FIXES = 20.0
 def _solve_rate(items: list[tuple[float, int]], n_false: int, prior_rate: float = 0.0,
                 prior_fixes: float = 0.0) -> float:
     """The false-match rate ``p`` with ``sum_i w_i(p) + k p = n_false + k p0``, ``w_i = p_n L / (p_n L + 1 -
-    p_n)``, ``p_n = 1 - (1 - p)^n`` over ``items`` = (L, n windows), shrunk by ``k = prior_fixes`` pseudo-fixes
-    towards ``p0 = prior_rate`` (bisection; 0 without false ones and without a prior)."""
+    p_n)``, ``p_n = 1 - (1 - p)^n`` over ``items`` = (L, n windows as the estimator priced the fix,
+    :meth:`navsvc.integrity.TrackIntegrity.false_prob`), shrunk by ``k = prior_fixes`` pseudo-fixes towards ``p0 =
+    prior_rate`` (bisection; 0 without false ones and without a prior)."""
     target = n_false + prior_fixes * prior_rate
     if target <= 0:
         return 0.0
@@ -152,9 +153,10 @@ def _solve_rate(items: list[tuple[float, int]], n_false: int, prior_rate: float 
 
 
 def fit_track(runs: list[dict]) -> dict:
-    """From track replays on right maps: the false-match rates after an accepted frame and after one without, by
-    moment matching (the model's chances that the accepted fixes are false add up to the false ones counted,
-    error > ``FALSE_M``), each shrunk towards the rate of both contexts pooled by ``SHRINK_FIXES`` pseudo-fixes
+    """From track replays on right maps: the false-match rates after an accepted frame (with every re-acquisition)
+    and after one without, by moment matching (the model's chances that the accepted fixes are false, each priced as
+    the estimator priced it: ``rate_windows`` of :class:`sim.offline.TrackFrame`, add up to the false ones
+    counted, error > ``FALSE_M``), each shrunk towards the rate of both contexts pooled by ``SHRINK_FIXES`` pseudo-fixes
     (the track depends on the rates only through ``fuse_max_false_prob``, so one pass suffices), and the prior's tail ``(eps, kappa)``,
     an exponential mixture fitted by EM to ``d2 / 2`` of the true fixes (error < ``TRUE_M``) met while TRACKING."""
     from .calibration_data import FALSE_M, TRUE_M
@@ -164,12 +166,13 @@ def fit_track(runs: list[dict]) -> dict:
     fixed = [x for x in frames if x.outcome in ("accepted", "jump") and x.lr is not None]
     def items_and_false(group: list) -> tuple[list[tuple[float, int]], int]:
         n_false = sum(1 for x in group if x.fix_error_m is not None and x.fix_error_m > FALSE_M)
-        return [(x.lr, x.windows if x.outcome == "jump" else 1) for x in group], n_false
+        return [(x.lr, x.rate_windows) for x in group], n_false
 
     pooled = _solve_rate(*items_and_false(fixed))
     out["false_match_prob_pooled"] = pooled
     for key, ctx in (("false_match_prob", False), ("false_match_prob_after_miss", True)):
-        group = [x for x in fixed if x.after_miss == ctx and not (ctx and x.outcome == "jump")]
+        # a re-acquisition is priced at false_match_prob whatever came before it (TrackIntegrity._jump_rate)
+        group = [x for x in fixed if (not ctx if x.outcome == "jump" else x.after_miss == ctx)]
         items, n_false = items_and_false(group)
         out[key] = _solve_rate(items, n_false, pooled, SHRINK_FIXES)
         out[f"{key}_unshrunk"] = _solve_rate(items, n_false)

@@ -42,8 +42,9 @@ class TrackFrame:
     ``map_edge`` / ``tilt`` / ``unreadable``), the best fix's confidence and error (m), the estimate's error and
     reported 1-sigma (m; ``None`` without an estimate), the integrity beliefs after the frame, and ``sent``; for an
     accepted or jumped-to fix its likelihood ratio false / true ``lr``, whether it followed a weak frame
-    (``after_miss``, :data:`navsvc.integrity.WEAK_CONFIDENCE`), the windows searched and the innovation's squared
-    Mahalanobis distance; the estimate's WGS84 position."""
+    (``after_miss``, :data:`navsvc.integrity.WEAK_CONFIDENCE`), the windows searched, the innovation's squared
+    Mahalanobis distance, and as how many calibrated windows the monitor priced its false-match rate
+    (``rate_windows``, :attr:`navsvc.integrity.TrackIntegrity.last_windows`); the estimate's WGS84 position."""
 
     index: int
     t_s: float
@@ -65,6 +66,7 @@ class TrackFrame:
     d2: float | None = None
     lat_deg: float | None = None  # the estimate, WGS84 (``None`` without one)
     lon_deg: float | None = None
+    rate_windows: int = 1
 
     @property
     def beyond_3_sigma(self) -> bool:
@@ -115,5 +117,6 @@ def run_track(sequence: Sequence, map_path: str | Path, localizer: str = "ncc", 
                                   float(integ.last_lr) if fixed else None, after_miss,
                                   int(est.last_windows), est.last_d2,
                                   None if estimate is None else float(estimate.lat_deg),
-                                  None if estimate is None else float(estimate.lon_deg)))
+                                  None if estimate is None else float(estimate.lon_deg),
+                                  int(integ.last_windows) if fixed else 1))
     return tuple(out)

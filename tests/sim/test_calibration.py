@@ -4,6 +4,7 @@ pooled rate; the prior's tail."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -31,6 +32,11 @@ def test_moment_matching_recovers_a_plain_rate_and_shrinks_a_small_context():
     assert _solve_rate(small, 1, 0.08, SHRINK_FIXES) < 0.2
 
 
+def test_moment_matching_prices_fixes_as_the_estimator_does():
+    # a re-acquisition priced as the best of 2 calibrated windows: 1 - (1 - p)^2 = 0.1 for the same 5 false in 50
+    assert _solve_rate([(1.0, 2)] * 50, 5) == pytest.approx(1.0 - math.sqrt(0.9), abs=1e-6)
+
+
 def test_fit_separates_confident_true_fixes_from_weak_false_ones():
     rng = np.random.default_rng(0)
     samples = []
@@ -52,6 +58,18 @@ def test_fit_separates_confident_true_fixes_from_weak_false_ones():
 def _frame(k: int, outcome: str, err: float, lr: float, after_miss: bool, d2: float) -> TrackFrame:
     return TrackFrame(k, float(k), "TRACKING", "TRACKING", outcome, 0.5, err, err, 3.0, 0.0, 0.0, 0.0, 0.0, True,
                       lr=lr, after_miss=after_miss, windows=1, d2=d2)
+
+
+def test_fit_track_counts_every_reacquisition_at_the_rate_it_is_priced_at():
+    frames = [_frame(k, "accepted", 2.0, 0.05, False, 1.0) for k in range(20)]
+    # re-acquired after a weak frame, priced as 2 windows (the estimator's search_count, not the 1 window searched)
+    frames += [dataclasses.replace(_frame(20 + k, "jump", 300.0 if k == 0 else 2.0, 3.0 if k == 0 else 0.05, True,
+                                          0.0), rate_windows=2) for k in range(5)]
+    frames += [_frame(30 + k, "accepted", 2.0, 0.05, True, 1.0) for k in range(7)]
+    out = fit_track([{"case": "right", "frames": frames}])
+    assert out["false_match_prob_counts"] == [25, 1] and out["false_match_prob_after_miss_counts"] == [7, 0]
+    once = [dataclasses.replace(x, rate_windows=1) for x in frames]
+    assert fit_track([{"case": "right", "frames": once}])["false_match_prob_unshrunk"] > out["false_match_prob_unshrunk"]
 
 
 def test_fit_track_counts_contexts_and_fits_a_tail():
