@@ -139,15 +139,15 @@ class EstimatorConfig:
     fuse_max_false_prob: float = 0.1
     init_fixes: int = 2
     reacquire_max_false_prob: float = 0.0
-    false_match_prob: float = 0.111
-    false_match_prob_after_miss: float = 0.106
+    false_match_prob: float = 0.134
+    false_match_prob_after_miss: float = 0.197
     integrity_accept_rate: float = 0.67
     integrity_fix_rate: float = 0.12
     integrity_init_map_risk: float = 0.05
     integrity_init_offset_risk: float = 0.1
     integrity_offset_sigma_m: float = 100.0
     integrity_on_map_prob: float = 0.9
-    integrity_prior_tail: list[float] = field(default_factory=lambda: [0.142, 1.70])
+    integrity_prior_tail: list[float] = field(default_factory=lambda: [0.140, 1.70])
     integrity_confidence_lr: dict[str, list[float]] = field(default_factory=lambda: {
         k: list(v) for k, v in DEFAULT_CONFIDENCE_LR.items()})
     min_valid_fraction: float = 0.3

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from navsvc.anchor import AnchorCheck
-from navsvc.config import EstimatorConfig, config_from_dict
+from navsvc.config import EstimatorConfig, GpsInputConfig, config_from_dict
 from navsvc.errors import ConfigError
 from navsvc.integrity import (FixEvidence, TrackIntegrity, confidence_lr, false_match_weight, gate_share,
                               good_fix, position_lr, prior_mass, view_independence)
@@ -110,7 +110,7 @@ def test_a_jump_after_a_map_that_kept_failing_is_suspect_and_after_a_good_one_is
     assert bad.map_risk > 0.5
     for m in (bad, good):
         m.on_jump(_fix(0.6, sigma_m=300.0), n_windows=9)
-    assert bad.risk > 0.5 and 0.03 > good.risk
+    assert bad.risk > 0.5 and GpsInputConfig().max_integrity_risk > good.risk  # the good one is sent
 
 
 def test_a_jump_over_several_windows_is_riskier_than_over_one():
