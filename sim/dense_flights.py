@@ -1,7 +1,7 @@
 """Dense closed-loop flights (issue 21): does the vehicle stay in a 10 m corridor on navsvc where dead reckoning
 leaves it, on flights with a real camera rate, per flight stack?
 
-The matrix: every map given (``make closed-loop``: ``../shared/data/orthophotos/{train,val}/*.tif`` and
+The matrix: every map given (``make closed-loop``: the shared data folder's ``orthophotos/{train,val}/*.tif`` and
 ``data/seneca/ortho_0p30m.tif``) x camera rate (2 and 5 Hz) x pattern (``lawnmower``, ``transit``), each flight
 ``duration_s`` (600 s) long. Each flight is a :class:`sim.synthetic.SyntheticSequence` replayed through the real
 daemon with ``ncc`` (:func:`sim.replay.replay`, what ``navsvc replay --synthetic`` runs), judged at once by every
