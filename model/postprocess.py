@@ -40,7 +40,7 @@ def hanning_filter(heatmap: torch.Tensor, size: int = 33) -> torch.Tensor:
     # The kernel is the outer product of one 1-D Hanning window with itself, so the 2-D filter is a column pass
     # and a row pass (2 x size taps a pixel instead of size^2: on a 384^2 map 0.04 s instead of 1.8-4.9 s on an
     # AVX2 CPU, where a one-channel 33 x 33 convolution is slow); the result equals the 2-D convolution to float
-    # rounding (tests/model/test_postprocess.py).
+    # rounding (tests/model/test_model_postprocess_metrics.py).
     h = hanning_1d(size).to(device=heatmap.device, dtype=heatmap.dtype)
     cols = F.conv2d(heatmap.unsqueeze(1), h.view(1, 1, size, 1), padding=(size // 2, 0))
     return F.conv2d(cols, h.view(1, 1, 1, size), padding=(0, size // 2)).squeeze(1)

@@ -66,9 +66,6 @@ def entries(evals: Sequence[dict[str, Any]]) -> dict[str, dict[str, dict[str, An
     return out
 
 
-_osfpi_entry = osfpi_entry
-
-
 def _classical_entries(ds: dict[str, dict[str, Any]]) -> list[tuple[str, dict[str, Any]]]:
     return [(k, e) for k, e in ds.items() if e["localizer"] in CLASSICAL]
 
@@ -355,7 +352,7 @@ def default_localizer(table: dict[str, dict[str, dict[str, Any]]], hard: str | N
     if not hard:
         return None, "no hard-profile eval to decide on"
     ds = table[hard]
-    oe = _osfpi_entry(ds)
+    oe = osfpi_entry(ds)
     classical = _classical_entries(ds)
     missing = [c for c in CLASSICAL if c not in {e["localizer"] for _, e in classical}]
     if oe is None or missing:
@@ -391,7 +388,7 @@ def _loss_lines(table) -> list[str]:
     """Where osfpi (offset) loses to a classical localizer, by how much (RDS and MA@10)."""
     out = []
     for lab, ds in table.items():
-        oe = _osfpi_entry(ds)
+        oe = osfpi_entry(ds)
         if oe is None:
             continue
         om = oe[1]["metrics"]
