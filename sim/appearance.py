@@ -11,7 +11,9 @@ synthetic frame is never the map's own pixels:
   while the daemon keeps localizing on the unchanged map (the older record of the ground). The colour transfer
   takes its target from the map's own statistics, jittered (as a single-map ``TimeGapPool``).
 - **the camera** (``camera``, default ``hard``): exposure, white balance, gamma, saturation, haze, blur, noise and a
-  JPEG round trip (:func:`model.data.augment.apply_shift`), drawn for every frame.
+  JPEG round trip, drawn for every frame: :func:`model.data.augment.apply_shift`'s draws and operations, computed by
+  :func:`sim.camera_shift.camera_shift` (tables and one colour matrix instead of per-pixel float passes, OpenCV's
+  noise generator; about 5 times faster, the same change statistically).
 
 Both draw from ``seed``; the same seed gives the same flight.
 """
@@ -27,9 +29,10 @@ import numpy as np
 import rasterio
 from rasterio.windows import Window as RioWindow
 
-from model.data.augment import PROFILES, apply_shift
+from model.data.augment import PROFILES
 from model.data.timegap import TimeGapPool
 
+from .camera_shift import camera_shift
 from .errors import SimConfigError
 
 log = logging.getLogger(__name__)
@@ -61,7 +64,7 @@ class Appearance:
 
     def shift_frame(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """The camera shift of one RGB uint8 frame (``image`` unchanged when ``camera`` is None)."""
-        return image if self.camera is None else apply_shift(image, PROFILES[self.camera], rng)
+        return image if self.camera is None else camera_shift(image, PROFILES[self.camera], rng)
 
 
 def flight_ground(map_path: str | Path, bounds_latlon: tuple[float, float, float, float], appearance: Appearance,

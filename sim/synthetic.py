@@ -107,7 +107,14 @@ class ImageEffects:
     offset_rgb: tuple[float, float, float] = (0.0, 0.0, 0.0)
     noise_sigma: float = 0.0
 
+    @property
+    def identity(self) -> bool:
+        """No effect at all: :meth:`apply` returns the frame as it is (and draws nothing)."""
+        return self.blur_sigma_px <= 0 and self.gain == 1.0 and not any(self.offset_rgb) and self.noise_sigma <= 0
+
     def apply(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if self.identity:
+            return image
         out = image.astype(np.float32)
         if self.blur_sigma_px > 0:
             out = cv2.GaussianBlur(out, (0, 0), self.blur_sigma_px)

@@ -103,13 +103,18 @@ def apply_shift(image: np.ndarray, profile: ShiftProfile, rng: np.random.Generat
     noise = rng.uniform(*profile.noise_sigma) / 255.0
     if noise > 0:
         img = img + rng.normal(0.0, noise, img.shape).astype(np.float32)
-    out = np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return jpeg_round_trip(np.clip(img * 255.0 + 0.5, 0, 255).astype(np.uint8), profile, rng)
+
+
+def jpeg_round_trip(image: np.ndarray, profile: ShiftProfile, rng: np.random.Generator) -> np.ndarray:
+    """The last step of :func:`apply_shift`: a JPEG encode / decode of the uint8 image at a quality drawn from
+    ``profile.jpeg_quality`` (none at 100)."""
     q = int(rng.integers(profile.jpeg_quality[0], profile.jpeg_quality[1] + 1))
     if q < 100:
-        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, q])
+        ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, q])
         if ok:
-            out = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
-    return out
+            return cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    return image
 
 
 def pseudo_nir(image: np.ndarray) -> np.ndarray:
