@@ -10,7 +10,7 @@
 
 Importing the package imports only :mod:`model.errors`; the names below load their submodule (and torch) on first
 use (PEP 562), so that ``navsvc --help`` and an ``ncc`` daemon, which import ``model.errors`` or
-``model.data.augment``, never import torch.
+``model.data.profiles``, never import torch.
 """
 
 from __future__ import annotations

@@ -84,12 +84,13 @@ def effective_config(args: argparse.Namespace):
 
 def _run(args: argparse.Namespace) -> int:
     from .config import config_to_toml
-    from .service import run_service, setup_logging
 
     cfg = effective_config(args)
     if args.print_config:
         sys.stdout.write(config_to_toml(cfg))
         return 0
+    from .service import run_service, setup_logging  # the daemon (NumPy, OpenCV, pymavlink) loads only to run
+
     setup_logging(cfg, getattr(args, "verbose", 0))
     stats = run_service(cfg)
     log.warning("stopped: frames %d, fixes sent %d, no fix %d, stale %d, errors %d", stats.frames, stats.fixes_sent,

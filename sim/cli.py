@@ -24,23 +24,20 @@ import dataclasses
 import logging
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from navsvc.config import load_config
 from navsvc.localizers import available_localizers
 
-from .closed_loop import ClosedLoopConfig
 from .errors import SequenceError, SimConfigError, SimError
-from .plots import write_plots
-from .replay import AUTOPILOTS, OUTPUTS, replay
-from .scoring import ReplayReport
-from .sequence import FolderCsvSequence, Sequence
-from .synthetic import YAW_MODES, CameraSpec, SyntheticFlight, SyntheticSequence, YawSpec
-from .tlog_sequence import LOG_SUFFIXES, POSITION_SOURCES, TlogSequence
-from .ul14_sequence import DEFAULT_FRAME_INTERVAL_S, Ul14Sequence, is_ul14_root
+from .replay_options import (AUTOPILOTS, DEFAULT_FRAME_INTERVAL_S, FORMATS, LOG_SUFFIXES, OUTPUTS,
+                             POSITION_SOURCES, YAW_MODES)
+
+if TYPE_CHECKING:
+    from .scoring import ReplayReport
+    from .sequence import Sequence
+    from .synthetic import SyntheticSequence
 
 log = logging.getLogger(__name__)
-
-FORMATS = ("folder-csv", "ul14", "tlog")
 
 
 def detect_format(path: str | Path) -> str:
@@ -51,6 +48,8 @@ def detect_format(path: str | Path) -> str:
         return "tlog"
     if path.is_dir() and (path / "flight.csv").is_file():
         return "folder-csv"
+    from .ul14_sequence import is_ul14_root
+
     if path.is_dir() and is_ul14_root(path):
         return "ul14"
     if not path.exists():
@@ -120,6 +119,10 @@ def register(sub: argparse._SubParsersAction) -> tuple[type[Exception], ...]:
 
 
 def _open(fmt: str, args: argparse.Namespace) -> Sequence:
+    from .sequence import FolderCsvSequence
+    from .tlog_sequence import TlogSequence
+    from .ul14_sequence import Ul14Sequence
+
     if fmt == "ul14":
         return Ul14Sequence(args.sequence, args.place, args.height, frame_interval_s=args.frame_interval_s,
                             hfov_deg=args.hfov_deg)
@@ -133,6 +136,8 @@ def _open(fmt: str, args: argparse.Namespace) -> Sequence:
 
 
 def _synthetic(args: argparse.Namespace, cache_dir: Path) -> SyntheticSequence:
+    from .synthetic import CameraSpec, SyntheticFlight, SyntheticSequence, YawSpec
+
     if args.sequence is not None:
         raise SequenceError(f"--synthetic flies over --map and takes no SEQUENCE, got {args.sequence!r}")
     if args.map is None:
@@ -178,6 +183,14 @@ def compare_table(reports: list[ReplayReport]) -> str:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    # the simulator (NumPy, OpenCV, rasterio, pymavlink, the daemon) loads only when a replay runs
+    from navsvc.config import load_config
+
+    from .closed_loop import ClosedLoopConfig
+    from .plots import write_plots
+    from .replay import replay
+    from .ul14_sequence import Ul14Sequence
+
     localizers = [n.strip() for n in args.compare.split(",") if n.strip()] if args.compare else [args.localizer]
     unknown = [n for n in localizers if n not in available_localizers()]
     if unknown or not localizers:

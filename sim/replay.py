@@ -49,6 +49,7 @@ from navsvc.localizers import create_localizer
 from .autopilot import AutopilotEmulator, ReceivedPosition
 from .closed_loop import ClosedLoop, ClosedLoopConfig
 from .errors import SequenceError, SimConfigError
+from .replay_options import AUTOPILOTS, OUTPUTS
 from .scoring import FrameObservation, ReplayReport, frame_result, score
 from .sequence import Sequence, SequenceItem
 from .stacks import StackPanel, StackSpec
@@ -56,8 +57,6 @@ from .stacks import StackPanel, StackSpec
 log = logging.getLogger(__name__)
 
 BOOT_OFFSET_US = 10_000_000
-OUTPUTS = ("gps_input", "hil_gps", "odometry")
-AUTOPILOTS = ("ardupilot", "px4")
 # each stack's recommended output (sim.acceptance_ardupilot / sim.acceptance_px4 RECOMMENDED_OUTPUT): ODOMETRY,
 # as ExternalNav (ArduPilot) and external vision (PX4); the replay's default when no output is named
 RECOMMENDED_OUTPUT = {"ardupilot": "odometry", "px4": "odometry"}

@@ -48,12 +48,12 @@ from maps import Mosaic
 from .appearance import Appearance, flight_ground
 from .errors import SimConfigError
 from .paths import box_lawnmower, map_lawnmower, sample_path
+from .replay_options import YAW_MODES
 from .sequence import Sequence, SequenceItem
 
 log = logging.getLogger(__name__)
 
 _GEOD = Geod(ellps="WGS84")
-YAW_MODES = ("along_track", "fixed", "steps")
 # camera axes (x right, y back, z down) -> body axes (forward, right, down)
 _CAM_TO_BODY = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 

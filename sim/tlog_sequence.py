@@ -51,13 +51,12 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from .errors import SequenceError
+from .replay_options import LOG_SUFFIXES, POSITION_SOURCES
 from .sequence import Sequence, SequenceItem
 
 log = logging.getLogger(__name__)
 
-LOG_SUFFIXES = (".tlog", ".bin")
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
-POSITION_SOURCES = ("auto", "fused", "gnss")
 DEFAULT_MAX_GAP_S = 5.0
 FRAMES_CSV = "frames.csv"
 

@@ -57,11 +57,11 @@ from typing import Iterator
 from maps.build import build_from_ul14
 
 from .errors import SequenceError
+from .replay_options import DEFAULT_FRAME_INTERVAL_S
 from .sequence import LabelWindow, Sequence, SequenceItem
 
 log = logging.getLogger(__name__)
 
-DEFAULT_FRAME_INTERVAL_S = 1.0
 DEFAULT_HFOV_DEG = 60.0
 UAV_NAMES = ("0.JPG", "0.jpg", "0.jpeg", "0.JPEG", "0.png", "0.PNG")
 

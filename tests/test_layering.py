@@ -1,6 +1,6 @@
 """The packages' import arrows (DESIGN.md): maps and model never import navsvc, sim or MAVLink; navsvc never
 imports sim. And the light start: ``navsvc --help``, ``navsvc run --print-config`` and an ``ncc`` daemon never import
-torch."""
+torch, and ``navsvc --help`` (or a subcommand's) imports none of the heavy libraries (NumPy, OpenCV, rasterio, ...)."""
 
 from __future__ import annotations
 
@@ -104,6 +104,23 @@ assert "torch" not in sys.modules, sorted(m for m in sys.modules if m.startswith
 """
 
 
+# ``navsvc --help`` and every subcommand's ``--help`` build their parsers from light modules: the heavy libraries
+# (and the simulator, the daemon, the networks that use them) load only when a command runs. Asserted on
+# sys.modules, not on time.
+HEAVY = ("torch", "cv2", "rasterio", "matplotlib", "numpy", "pyproj", "pymavlink")
+HELP_LIGHT = r"""
+import sys
+from navsvc.cli import main
+try:
+    main(sys.argv[1:] + ["--help"])
+except SystemExit as exc:
+    assert exc.code in (0, None), exc.code
+loaded = sorted({m.split(".")[0] for m in sys.modules} & set(%r))
+assert not loaded, loaded
+print("light")
+""" % (HEAVY,)
+
+
 def _python(code: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", code, *args], cwd=REPO, capture_output=True, text=True, timeout=110)
 
@@ -133,3 +150,11 @@ def test_the_console_script_imports_no_torch_for_help():
     assert res.returncode == 0 and "replay" in res.stdout, res.stdout + res.stderr
     imported = {line.rsplit("|", 1)[-1].strip() for line in res.stderr.splitlines() if line.startswith("import time")}
     assert "navsvc.cli" in imported and "torch" not in imported
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("args", [[], ["replay"], ["eval"], ["dataset", "ul14"], ["map", "build"], ["model", "export"],
+                                  ["train"]], ids=lambda a: " ".join(a) or "navsvc")
+def test_help_imports_no_heavy_library(args):
+    res = _python(HELP_LIGHT, *args)
+    assert res.returncode == 0 and "light" in res.stdout and "usage: navsvc" in res.stdout, res.stdout + res.stderr

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import logging
 
-from model.data.augment import PROFILES
+from model.data.profiles import PROFILES
 from model.errors import ModelError
 
 log = logging.getLogger(__name__)

@@ -1,6 +1,6 @@
-"""Evaluation of localizers the paper's way (``navsvc eval``) and the model card (``navsvc card``)."""
+"""Evaluation of localizers the paper's way (``navsvc eval``) and the model card (``navsvc card``).
 
-from .ul14_eval import EvalError, EvalRun, PairRecord, crop_window, evaluate_samples, evaluate_ul14, metrics, summarize
-
-__all__ = ["EvalError", "EvalRun", "PairRecord", "crop_window", "evaluate_samples", "evaluate_ul14", "metrics",
-           "summarize"]
+The package imports nothing, so that registering ``navsvc eval`` (:mod:`.cli`) imports neither NumPy nor OpenCV:
+import the module that holds a name (:mod:`.ul14_eval`: ``evaluate_ul14``, ``EvalRun``, ...; :mod:`.errors`:
+``EvalError``; :mod:`.card`, :mod:`.guard`, ...).
+"""

@@ -12,7 +12,7 @@ from model.errors import ModelError
 
 from ..errors import NavsvcError
 from ..localizers import available_localizers, create_localizer
-from .ul14_eval import EvalError
+from .errors import EvalError
 
 log = logging.getLogger(__name__)
 

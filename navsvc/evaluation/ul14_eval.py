@@ -34,17 +34,14 @@ from maps import GeoTransform, LocalFrame, Window
 from maps.progress import Progress
 from model.metrics import MA_THRESHOLDS_M, haversine_m, ma_at_k, rds
 
-from ..errors import FrameError, NavsvcError
+from ..errors import FrameError
 from ..localizers import Fix, Localizer
 from ..preprocess import UavView
+from .errors import EvalError
 
 log = logging.getLogger(__name__)
 
 RDS_K = 10.0
-
-
-class EvalError(NavsvcError):
-    """An evaluation input (dataset, option) is unusable."""
 
 
 # -- building the localizer's inputs ---------------------------------------------------------------------------------

@@ -6,12 +6,14 @@ import abc
 import importlib
 import math
 from dataclasses import dataclass
-from typing import Callable
-
-from maps import Window
+from typing import TYPE_CHECKING, Callable
 
 from ..errors import LocalizerError
-from ..preprocess import UavView
+
+if TYPE_CHECKING:  # annotations only: listing the localizers imports neither numpy nor OpenCV
+    from maps import Window
+
+    from ..preprocess import UavView
 
 
 @dataclass(frozen=True)
@@ -81,8 +83,8 @@ class Localizer(abc.ABC):
 
 
 _REGISTRY: dict[str, Callable[..., Localizer]] = {}
-#: localizers named before their module is imported: name -> module whose import registers it (torch-based ones,
-#: so that listing the names, or running ``ncc``, never imports torch)
+#: localizers named before their module is imported: name -> module whose import registers it (every built-in
+#: one, so that listing the names imports no NumPy, OpenCV or torch, and running ``ncc`` never imports torch)
 _LAZY: dict[str, str] = {}
 
 
