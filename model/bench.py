@@ -1,7 +1,8 @@
 """Model benchmark: the machine's matmul roofline, OS-FPI inference per fast path, training throughput.
 
 ``python -m model.bench [--threads 2] [--runs 30] [--paths fp32,bf16,bf16_cl,compile] [--json OUT]`` prints one
-JSON object (``--profile PATH`` instead prints where that path's time per frame goes, by operator group):
+JSON object (``--profile PATH`` instead prints where that path's time per frame goes, by operator group;
+``--shipped [--weights FILE]`` instead times only the shipped model, :mod:`model.bench_shipped`):
 - ``cpu``: the CPU's model, kind and decision-relevant flags (:mod:`model.cpu_caps`); the paths timed by default are
   the ones that make sense for it (:func:`default_paths`);
 - ``auto``: what the ``auto`` path resolves to here (:func:`model.path_select.choose_path`, a fresh probe: no cache);
@@ -13,7 +14,8 @@ JSON object (``--profile PATH`` instead prints where that path's time per frame 
   ``fp32``'s within 1 px on random inputs (random weights: a numerical check, not an accuracy claim);
 - ``training``: samples/s of one optimisation step at batch 8 (fp32, and bf16 autocast), at 96/384.
 
-The network is the published ``osfpi`` with random weights (timing does not depend on the values).
+The network is the published ``osfpi`` with random weights (timing does not depend on the values); the shipped
+``osfpi_s`` weights, the model the daemon runs, are timed by ``--shipped``.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from model.bench_shipped import shipped_model
 from model.complexity import measure
 from model.cpu_caps import CpuCaps
 from model.fastpath import COMPILED_PATHS, PATHS, bf16_supported, compiler_available, make_runner, this_cpu
@@ -264,9 +267,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", help="also write the result here")
     p.add_argument("--profile", metavar="PATH", help="instead: where one path's time per frame goes, by operator group")
     p.add_argument("--top", type=int, default=0, help="with --profile: also list the N costliest operators by shape")
+    p.add_argument("--shipped", action="store_true",
+                   help="instead: the shipped weights (osfpi_s), forward + post-processing per path and auto's pick")
+    p.add_argument("--weights", help="with --shipped: another weights file (default: model/weights/osfpi.pt)")
     args = p.parse_args(argv)
     if args.top < 0 or (args.top and not args.profile):
         p.error("--top takes a number >= 0 and goes with --profile")
+    if args.weights and not args.shipped:
+        p.error("--weights goes with --shipped")
     if args.profile:
         if args.profile not in PATHS:
             p.error(f"unknown path {args.profile!r}; known: {', '.join(PATHS)}")
@@ -278,7 +286,11 @@ def main(argv: list[str] | None = None) -> int:
     bad = [x for x in paths if x not in PATHS]
     if bad:
         p.error(f"unknown path(s) {', '.join(bad)}; known: {', '.join(PATHS)}")
-    res = run_all(args.threads, args.runs, paths, train=not args.no_train)
+    if args.shipped:
+        torch.set_num_threads(args.threads)
+        res = shipped_model(paths, args.runs, weights=args.weights)
+    else:
+        res = run_all(args.threads, args.runs, paths, train=not args.no_train)
     text = json.dumps(res, indent=2)
     print(text)
     if args.json:

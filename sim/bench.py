@@ -3,6 +3,9 @@
 Sections (each in its own subprocess, so timings do not share warm caches and each peak RSS is its own):
 1. model: ``python -m model.bench`` — matmul roofline (fp32, bf16), OS-FPI at 96/384 batch 1 per inference path
    (median/p95 ms, ratio to the bf16 roofline, speed-up over fp32 eager), training samples/s at batch 8;
+   shipped: ``python -m model.bench --shipped`` — the shipped weights (``osfpi_s``, ``model/weights/osfpi.pt``) at
+   96/384 batch 1, forward + post-processing (median/p95 ms) per path and on what ``auto`` picks, against issue 19's
+   target (:mod:`model.bench_shipped`);
 2. maps: ``python -m maps.bench`` — 384 px crops of a 400 m window from a 20000^2 and a 2000^2 COG;
 3. daemon: ``navsvc replay`` of the embedded Seneca flight per localizer (frames/s, capture-to-message latency
    p50/p95 from report.json, peak RSS of the replay process — daemon, emulator and localizer together);
@@ -37,6 +40,7 @@ from sim.bench_page import MARK_BEGIN, MARK_END, page_block, write_page  # noqa:
 
 REPO = Path(__file__).resolve().parents[1]
 SENECA = REPO / "data" / "seneca"
+SECTIONS = ("model", "shipped", "maps", "daemon", "guard")
 
 
 def _run(cmd: list[str], timeout_s: float = 1800) -> str:
@@ -77,9 +81,21 @@ def _run_rss(module_argv: list[str], timeout_s: float = 1800) -> tuple[str, floa
 def bench_model(quick: bool) -> dict[str, Any]:
     argv = [sys.executable, "-m", "model.bench", "--threads", "2", "--runs", "5" if quick else "30"]
     if quick:
-        argv += ["--paths", "fp32,bf16_cl" if cpu_caps().fast_bf16 else "fp32,fp32_cl", "--no-train"]
+        argv += ["--paths", _quick_paths(), "--no-train"]
     out = _run(argv)
     return json.loads(out)
+
+
+def bench_shipped(quick: bool) -> dict[str, Any]:
+    argv = [sys.executable, "-m", "model.bench", "--shipped", "--threads", "2", "--runs", "5" if quick else "30"]
+    if quick:
+        argv += ["--paths", _quick_paths()]
+    return json.loads(_run(argv))
+
+
+def _quick_paths() -> str:
+    """``--quick``: fp32 and the one fast path of the CPU's family."""
+    return "fp32,bf16_cl" if cpu_caps().fast_bf16 else "fp32,fp32_cl"
 
 
 def bench_maps(quick: bool) -> dict[str, Any]:
@@ -190,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--page", "--readme", dest="page",
                    help="fill this page's BENCH-RESULTS block (make bench: docs/performance.md)")
     p.add_argument("--quick", action="store_true", help="short runs, to try the command (numbers not for quoting)")
-    p.add_argument("--sections", default="model,maps,daemon,guard")
+    p.add_argument("--sections", default=",".join(SECTIONS), help=f"comma-separated, of {', '.join(SECTIONS)}")
     p.add_argument("--localizers", default="ncc,osfpi", help="daemon section: localizers to replay")
     p.add_argument("--merge", help="start from this bench.json and replace only the sections run now")
     p.add_argument("--guard-positions", type=int, help="guard section: positions per set (x 12 scales; default 40)")
@@ -208,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     old_wall = 0.0
     if args.merge:  # keep the other sections of an earlier run (same machine), with their measurement times
         old = json.loads(Path(args.merge).read_text(encoding="utf-8"))
-        dates = old.get("section_dates") or {k: old["date"] for k in ("model", "maps", "daemon", "guard") if k in old}
+        dates = old.get("section_dates") or {k: old["date"] for k in SECTIONS if k in old}
         old_wall = float(old.get("wall_s", 0.0))
         res = {**old, **res, "section_dates": {**dates, **{s: now for s in sections}}}
     with tempfile.TemporaryDirectory(prefix="navsvc-bench-") as tmp:
@@ -218,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
             sys.stderr.write(f"bench: {name} ...\n")
             if name == "model":
                 res["model"] = bench_model(args.quick)
+            elif name == "shipped":
+                res["shipped"] = bench_shipped(args.quick)
             elif name == "maps":
                 res["maps"] = bench_maps(args.quick)
             elif name == "daemon":

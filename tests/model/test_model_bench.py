@@ -98,3 +98,34 @@ def test_op_rows_count_linear_flops_for_both_onednn_argument_layouts():
     assert plain["input_shapes"] == "1000x640 320x640 320" and plain["calls_per_frame"] == 2
     assert "tflops" not in _op_row(ev("aten::linear", [[1000, 640], [320, 640]]), frames=1)  # its addmm counts
     assert _op_row(ev("aten::addmm", [[32], [100, 64], [64, 32]], flops=10**9), frames=1)["tflops"] == 1.0
+
+
+def test_shipped_model_times_the_weights_file_on_each_path_and_auto(tmp_path):
+    """``--shipped`` on a tiny weights file in the shipped format: the architecture, step and input sizes come from
+    the file, every asked path and ``auto``'s pick get a row, each checked against fp32 with auto's guard."""
+    import torch
+
+    from model import create_model
+    from model.bench_shipped import shipped_model
+
+    tiny = dict(embed_dims=(16, 32, 40), num_heads=(1, 2, 2), depths=(1, 1, 1), uav_size=48, sat_size=192)
+    net = create_model("osfpi", **tiny)
+    weights = tmp_path / "tiny.pt"
+    torch.save({"arch": "osfpi", "model_kwargs": tiny, "step": 7, "samples": 56,
+                "state_dict": {k: v.half() if v.is_floating_point() else v for k, v in net.state_dict().items()}},
+               weights)
+    res = shipped_model(["fp32", "fp32_cl"], runs=2, rounds=2, weights=weights, probe_s=0)  # auto: no probe
+    assert (res["arch"], res["step"], res["uav_px"], res["sat_px"], res["batch"]) == ("osfpi", 7, 48, 192, 1)
+    assert res["weights"] == "tiny.pt" and 0 < res["gmac"] < 1 and res["auto"]["source"] == "capability"
+    rows = res["paths"]
+    assert {"fp32", "fp32_cl", res["auto"]["path"]} == set(rows)
+    for row in rows.values():
+        assert row["runs"] == 2 and 0 < row["median_ms"] <= row["p95_ms"] and row["first_call_s"] >= 0
+        assert row["guard"] == "ok" and row["speedup_vs_fp32"] > 0
+    assert rows["fp32"]["speedup_vs_fp32"] == 1.0
+
+
+def test_weights_goes_with_shipped(capsys):
+    with pytest.raises(SystemExit):
+        main(["--weights", "x.pt"])
+    assert "--shipped" in capsys.readouterr().err

@@ -39,3 +39,28 @@ def test_each_machine_keeps_its_section(tmp_path):
     old_xeon = {**xeon, "machine": {**xeon["machine"], "cpu": "Old Xeon"}}
     write_page(page, old_xeon)  # a run on the CPU the legacy content names replaces it
     assert "measured long ago" not in page.read_text()
+
+
+def _shipped(auto_ms: float) -> dict:
+    return {"weights": "osfpi.pt", "arch": "osfpi_s", "step": 1855, "gmac": 1.54, "uav_px": 96, "sat_px": 384,
+            "batch": 1, "threads": 2, "auto": {"path": "fp32_cl", "source": "probe", "reason": "fp32_cl faster"},
+            "paths": {"fp32": {"median_ms": 2 * auto_ms, "p95_ms": 2.5 * auto_ms, "first_call_s": 0.4, "runs": 30,
+                               "speedup_vs_fp32": 1.0, "guard": "ok"},
+                      "fp32_cl": {"median_ms": auto_ms, "p95_ms": 1.5 * auto_ms, "first_call_s": 0.5, "runs": 30,
+                                  "speedup_vs_fp32": 2.0, "guard": "ok"},
+                      "fp32_compile": {"skipped": "no C++ compiler"}}}
+
+
+def test_the_shipped_model_table_and_its_target(tmp_path):
+    page = tmp_path / "performance.md"
+    page.write_text(f"{MARK_BEGIN}\n{MARK_END}\n")
+    write_page(page, _run("AMD EPYC", "avx2", 400.0))  # a bench.json from before the shipped section
+    assert "Shipped model" not in page.read_text()
+    write_page(page, {**_run("AMD EPYC", "avx2", 400.0), "shipped": _shipped(150.0)})
+    text = page.read_text()
+    assert "| CPU | shipped model (osfpi_s, weights step 1855) | median ms |" in text
+    assert "| AMD EPYC (avx2) | `fp32_cl` (auto) | 150.0 | 225.0 | 0.5 | 2.00 | ok |" in text
+    assert "| AMD EPYC (avx2) | `fp32_compile` | no C++ compiler |" in text
+    assert "<= 120 ms per frame: **not met** (`auto`'s `fp32_cl` 150.0 ms median)" in text
+    write_page(page, {**_run("Intel(R) Xeon(R) Processor", "amx", 90.0), "shipped": _shipped(35.0)})
+    assert "Target on Intel Xeon (amx): <= 40 ms per frame: met" in page.read_text()
