@@ -34,7 +34,7 @@ from maps import MapError, Mosaic
 from .camera import CameraModel
 from .config import EstimatorConfig
 from .errors import ConfigError
-from .filter import ConstantVelocityFilter, FilterState
+from .filter import ConstantVelocityFilter, FilterState, unknown_vel_var
 from .evidence import EvidenceFeed
 from .localizers import Fix, Localizer
 from .preprocess import UavView, prepare_view
@@ -323,7 +323,7 @@ class Estimator:
         """The velocity variance (m^2/s^2 per axis) of a track restarted without one (a jump, a lost track): the
         motion model's stationary ``accel_psd x vel_tau_s / 2``, at least ``init_vel_sigma_mps^2``."""
         c = self.config
-        return max(c.init_vel_sigma_mps ** 2, c.accel_psd * c.vel_tau_s / 2.0 if math.isfinite(c.vel_tau_s) else 0.0)
+        return unknown_vel_var(c.accel_psd, c.vel_tau_s, c.init_vel_sigma_mps ** 2)
 
     def _miss(self, t_us: int, outcome: str) -> None:
         before = self.track.state

@@ -110,6 +110,12 @@ def transition(dt_s: float, vel_tau_s: float = math.inf) -> np.ndarray:
     return np.array([[1, 0, k, 0], [0, 1, 0, k], [0, 0, phi, 0], [0, 0, 0, phi]], dtype=np.float64)
 
 
+def unknown_vel_var(accel_psd: float, vel_tau_s: float, floor_var: float) -> float:
+    """The velocity variance (m^2/s^2 per axis) of a track restarted without one: the motion model's stationary
+    ``accel_psd x vel_tau_s / 2``, at least ``floor_var``."""
+    return max(float(floor_var), accel_psd * vel_tau_s / 2.0 if math.isfinite(vel_tau_s) else 0.0)
+
+
 class ConstantVelocityFilter:
     """Constant-velocity Kalman filter (the velocity decorrelating over ``vel_tau_s``); see the module docstring for
     frames and units.

@@ -48,9 +48,23 @@ frames searched around the prior:
   (:func:`gate_share`);
 - a re-acquisition (a jump to the most confident fix of ``n`` windows, no gate): ``track_risk = w`` with
   ``p = 1 - (1 - p)^n`` and ``L`` from the fix's confidence and its position against the prior over the placements
-  of all ``n`` windows;
+  of all ``n`` windows, and against the last searched frame's best fix where that one was not fused (below, "A
+  re-acquisition's lead");
 - the initial position (GNSS): ``track_risk = 0``, ``map_risk = init_map_risk``, ``offset_risk =
   init_offset_risk``.
+
+**A re-acquisition's lead.** The frames before a re-acquisition often localized the vehicle already, too weakly to
+be fused or jumped to (a LOST search's best fix below ``reacquire_confidence``, a fix outside the gate): a prior
+standing still where the track was lost says nothing of that. The best fix of the last frame searched, when it was
+not fused, is kept as the *lead* (:class:`navsvc.evidence.LeadFix`; a fused fix, a jump or a new initial position
+clears it, a frame without a fix keeps it), with the chance ``pi`` that it is a true match, priced as a
+re-acquisition of its search would have been. A re-acquisition is then weighed against both: a true match lies,
+at ``s = pi x lambda``, where the lead and the motion since put the vehicle (the lead propagated by the estimator's
+motion model from an unknown velocity, as a jump restarts the track), and otherwise around the prior, so
+``L_pos = 1 / ((1 - s) / L_prior + s / L_lead)`` (:func:`seconded_position_lr`); ``lambda`` is the two views'
+independence (:func:`view_independence`), since a false match seen again from the same ground agrees with itself.
+A false match stays uniform over the placements. A re-acquisition that agrees with its lead is less suspect, one
+that contradicts a likely true lead more.
 
 **The offset test** (:class:`navsvc.anchor.AnchorCheck`, run by the estimator): a map shifted by ``delta`` gives
 fixes that agree with each other and disagree with the initial position by ``delta``; two filters from the initial
@@ -134,6 +148,14 @@ def robust_position_lr(d2: float, S: np.ndarray, placement_m2: float, tail: tupl
     return 1.0 / ((1.0 - eps) / core + eps / broad)
 
 
+def seconded_position_lr(prior_lr: float, lead_lr: float, share: float) -> float:
+    """``L_pos`` of a fix whose true position follows, at ``share``, from an earlier fix that was not fused (its
+    likelihood ratio ``lead_lr``, :func:`robust_position_lr` against where that fix and the motion since put the
+    vehicle) and otherwise from the prior (``prior_lr``): ``1 / ((1 - share) / prior_lr + share / lead_lr)``."""
+    s = min(1.0, max(0.0, float(share)))
+    return 1.0 / ((1.0 - s) / prior_lr + s / lead_lr)
+
+
 def confidence_lr(confidence: float, coeffs: tuple[float, float]) -> float:
     """``L_conf = exp(a + b c)``: how much likelier confidence ``c`` is for a false match than for a true one."""
     a, b = coeffs
@@ -193,6 +215,17 @@ class FixEvidence:
         return float(v @ np.linalg.solve(self.S, v))
 
 
+@dataclass(frozen=True)
+class LeadEvidence:
+    """An earlier fix that was not fused (the best of the last frame searched, :meth:`TrackIntegrity.on_jump`) as
+    the monitor weighs a re-acquisition against it: ``evidence`` the re-acquired fix against where the earlier fix
+    and the motion since put the vehicle (innovation and covariance, the re-acquisition's placements), ``share``
+    the chance that the earlier fix was a true match, times the independence of the two views."""
+
+    evidence: FixEvidence
+    share: float
+
+
 class TrackIntegrity:
     """The integrity beliefs of one track. Not thread-safe (the estimator's frame loop)."""
 
@@ -247,16 +280,22 @@ class TrackIntegrity:
         """The chance that a fix of this confidence is a false match, from its confidence alone."""
         return false_match_weight(self._false_rate(), confidence_lr(confidence, self.confidence_coeffs))
 
-    def fix_lr(self, fix: FixEvidence) -> float:
-        """``L = L_conf L_pos`` of one fix (module docstring)."""
-        return confidence_lr(fix.confidence, self.confidence_coeffs) * robust_position_lr(
-            fix.d2, fix.S, fix.placement_m2, self.prior_tail)
+    def fix_lr(self, fix: FixEvidence, lead: LeadEvidence | None = None) -> float:
+        """``L = L_conf L_pos`` of one fix (module docstring); with ``lead``, ``L_pos`` also from the earlier unfused
+        fix it agrees or disagrees with (:func:`seconded_position_lr`)."""
+        pos = robust_position_lr(fix.d2, fix.S, fix.placement_m2, self.prior_tail)
+        if lead is not None and lead.share > 0:
+            ev = lead.evidence
+            pos = seconded_position_lr(pos, robust_position_lr(ev.d2, ev.S, ev.placement_m2, self.prior_tail),
+                                       lead.share)
+        return confidence_lr(fix.confidence, self.confidence_coeffs) * pos
 
-    def false_prob(self, fix: FixEvidence, n_windows: int = 0) -> float:
+    def false_prob(self, fix: FixEvidence, n_windows: int = 0, lead: LeadEvidence | None = None) -> float:
         """The chance ``w`` that this fix is a false match at the current false-match rate (read only); with
-        ``n_windows`` > 0, as the most confident fix of a wide search over that many windows (:meth:`on_jump`)."""
+        ``n_windows`` > 0, as the most confident fix of a wide search over that many windows (:meth:`on_jump`,
+        ``lead`` as there)."""
         p = self._jump_rate(n_windows) if n_windows > 0 else self._false_rate()
-        return false_match_weight(p, self.fix_lr(fix))
+        return false_match_weight(p, self.fix_lr(fix, lead))
 
     def _jump_rate(self, n_windows: int) -> float:
         """The false-match rate of the most confident fix of ``n_windows`` windows (a re-acquisition: the context of
@@ -281,10 +320,11 @@ class TrackIntegrity:
         self.map_risk = _bayes(self.map_risk, (lc / (pa + (1.0 - pa) * lc)) ** lam)
         self.after_miss = not float(confidence) >= WEAK_CONFIDENCE
 
-    def on_jump(self, fix: FixEvidence, n_windows: int = 1) -> None:
+    def on_jump(self, fix: FixEvidence, n_windows: int = 1, lead: LeadEvidence | None = None) -> None:
         """The track was restarted at the most confident fix of a wide search over ``n_windows`` windows (no gate;
-        ``fix.placement_m2`` the placements of all of them)."""
-        self.last_lr = self.fix_lr(fix)
+        ``fix.placement_m2`` the placements of all of them); ``lead``: the last searched frame's best fix, not
+        fused, against which this one is also weighed (module docstring, "A re-acquisition's lead")."""
+        self.last_lr = self.fix_lr(fix, lead)
         self.last_windows = max(1, int(n_windows))
         self.last_w = false_match_weight(self._jump_rate(n_windows), self.last_lr)
         self.track_risk = self.last_w
