@@ -7,6 +7,7 @@ true north in [0, 360). Heights in metres.
 from __future__ import annotations
 
 import bisect
+import collections
 import logging
 import threading
 import time
@@ -17,6 +18,8 @@ log = logging.getLogger(__name__)
 #: a stamp this far behind the newest one of its stream means the autopilot's boot clock started again (a reboot);
 #: a smaller step back is a packet that arrived out of order, and is ignored
 CLOCK_RESET_BACKSTEP_US = 1_000_000
+#: the clock offset is the smallest ``local receipt - autopilot time`` of the samples received in this much local time
+OFFSET_WINDOW_US = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -51,7 +54,12 @@ class TelemetryBuffer:
 
     The link's receive thread merges ATTITUDE and GLOBAL_POSITION_INT into samples with :meth:`update_attitude` and
     :meth:`update_height`. It also learns the offset between the autopilot clock and this computer's monotonic clock
-    (smallest observed ``local receipt - autopilot time``), so frames stamped with the local clock can be matched.
+    (the smallest ``local receipt - autopilot time`` over the last :data:`OFFSET_WINDOW_US` of local time: the least
+    delayed recent sample), so frames stamped with the local clock can be matched and local outputs stamped "now".
+    The window matters when the two clocks do not run at one rate — a SITL at a speed-up or in lockstep with a
+    lagging simulator, an accelerated replay: a minimum over all history would then hold an offset from the distant
+    past, and "now" on the autopilot clock would run seconds ahead (or behind) of the autopilot; the window bounds
+    that error to about ``OFFSET_WINDOW_US x |rate - 1|`` while still rejecting a delayed packet's jitter.
 
     Clock faults: a stamp older than the newest of its own stream by less than :data:`CLOCK_RESET_BACKSTEP_US` is
     out of order and ignored (``out_of_order``); a larger step back is an autopilot reboot: the history, the
@@ -70,6 +78,8 @@ class TelemetryBuffer:
         self._range: tuple[int, float] | None = None  # downward rangefinder (t_us, distance_m)
         self.rangefinder_max_age_us = 1_000_000
         self._offset_us: int | None = None
+        #: (local receipt us, offset us) of the window's samples, offsets increasing (a monotonic queue for the min)
+        self._offsets: collections.deque[tuple[int, int]] = collections.deque()
         self._newest_us: dict[str, int] = {}  # per stream (attitude / height / range): the newest stamp
         self.gnss: GnssFix | None = None
         self.out_of_order = 0
@@ -77,9 +87,15 @@ class TelemetryBuffer:
         self.clock_shift_us = 0
 
     def _note_clock(self, t_us: int) -> None:
-        offset = local_monotonic_us() - t_us
-        if self._offset_us is None or offset < self._offset_us:
-            self._offset_us = offset
+        now = local_monotonic_us()
+        offset = now - t_us
+        q = self._offsets
+        while q and q[-1][1] >= offset:
+            q.pop()
+        q.append((now, offset))
+        while q[0][0] < now - OFFSET_WINDOW_US:
+            q.popleft()
+        self._offset_us = q[0][1]
 
     def _in_order(self, stream: str, t_us: int) -> bool:
         """Check a stamp against its stream (caller holds the lock): False for an out-of-order one (ignore it);
@@ -97,6 +113,7 @@ class TelemetryBuffer:
     def _restart_clock(self, stream: str, newest_us: int, t_us: int) -> None:
         old_offset = self._offset_us
         self._offset_us = None
+        self._offsets.clear()
         self._newest_us.clear()
         self._times.clear()
         self._samples.clear()

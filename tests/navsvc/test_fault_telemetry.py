@@ -10,7 +10,8 @@ import time
 import pytest
 
 from navsvc.link import wait_for
-from navsvc.telemetry import CLOCK_RESET_BACKSTEP_US, TelemetryBuffer
+from navsvc import telemetry as telemetry_mod
+from navsvc.telemetry import CLOCK_RESET_BACKSTEP_US, OFFSET_WINDOW_US, TelemetryBuffer
 
 from .fault_rig import udp_rig  # noqa: F401  (fixture)
 
@@ -51,6 +52,33 @@ def test_the_clock_going_back_is_a_reboot_history_and_offset_start_again():
     _sample(buf, 3_000_000)
     _sample(buf, 3_000_000 - CLOCK_RESET_BACKSTEP_US // 2)  # half the threshold back: out of order, not a reboot
     assert buf.clock_resets == 1 and buf.out_of_order == 2 and buf.latest().t_us == 3_000_000
+
+
+def test_an_autopilot_clock_slower_than_ours_keeps_now_close(monkeypatch):
+    """A SITL behind real time (or an accelerated replay stalling on slow frames): the autopilot clock advances
+    0.5 s for every 1 s of ours. "Now" on the autopilot clock must follow its recent samples, not an offset from a
+    minute ago (that one would put "now" 30 s ahead and make the local outputs extrapolate 30 s)."""
+    local = {"us": 5_000_000}
+    monkeypatch.setattr(telemetry_mod, "local_monotonic_us", lambda: local["us"])
+    buf = TelemetryBuffer()
+    for i in range(600):  # 60 s of ours at 10 Hz, 30 s of the autopilot's
+        local["us"] = 5_000_000 + i * 100_000
+        jitter_us = 20_000 if i % 3 else 0  # some packets delayed 20 ms: the minimum rejects them
+        local["us"] += jitter_us
+        _sample(buf, 1_000_000 + i * 50_000)
+        local["us"] -= jitter_us
+    newest_ap_us = 1_000_000 + 599 * 50_000
+    now_ap_us = buf.local_to_autopilot_us(local["us"])
+    assert newest_ap_us <= now_ap_us <= newest_ap_us + OFFSET_WINDOW_US // 2 + 1
+    # at one rate the least delayed sample still sets the offset: delayed packets do not move "now"
+    buf2 = TelemetryBuffer()
+    for i in range(50):
+        local["us"] = 5_000_000 + i * 100_000
+        jitter_us = 30_000 if i % 2 else 0
+        local["us"] += jitter_us
+        _sample(buf2, 1_000_000 + i * 100_000)
+        local["us"] -= jitter_us
+    assert buf2.local_to_autopilot_us(local["us"]) == 1_000_000 + 49 * 100_000
 
 
 # -- through the daemon ---------------------------------------------------------------------------------------------
