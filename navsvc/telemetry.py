@@ -18,8 +18,9 @@ log = logging.getLogger(__name__)
 #: a stamp this far behind the newest one of its stream means the autopilot's boot clock started again (a reboot);
 #: a smaller step back is a packet that arrived out of order, and is ignored
 CLOCK_RESET_BACKSTEP_US = 1_000_000
-#: the clock offset is the smallest ``local receipt - autopilot time`` of the samples received in this much local time
-OFFSET_WINDOW_US = 1_000_000
+#: the clock offset is the smallest ``local receipt - autopilot time`` of the samples received in this much local
+#: time: long enough to keep a fresh sample when telemetry comes sparse and late, short enough to follow a clock rate
+OFFSET_WINDOW_US = 5_000_000
 
 
 @dataclass(frozen=True)
