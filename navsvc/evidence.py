@@ -4,7 +4,8 @@
 :class:`EvidenceFeed` holds both monitors and what they need between frames: the last view that gave evidence (for
 the views' independence, :func:`navsvc.integrity.view_independence`), the last searched frame's best fix when it
 was not fused (:class:`LeadFix`, what a re-acquisition is weighed against besides the prior: :mod:`navsvc.integrity`,
-"A re-acquisition's lead"), and the false-match term of the reported covariance. Frames: the mosaic's local ENU frame, metres; covariances m^2; time the autopilot clock in microseconds.
+"A re-acquisition's lead"), and the false-match term of the reported covariance. Frames: the mosaic's local ENU
+frame, metres; covariances m^2; time the autopilot clock in microseconds.
 """
 
 from __future__ import annotations
